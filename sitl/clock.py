@@ -1,0 +1,42 @@
+"""The simulation clock: the only clock inside a simulated vehicle.
+
+Time is kept as an integer count of microseconds so that rates derived from it (IMU at
+250 Hz, GPS at 5 Hz, the FDM at 500 Hz) never drift against each other and a run is
+bit-identical however long it lasts.
+"""
+
+from __future__ import annotations
+
+
+class SimClock:
+    """Monotonic simulated time in integer microseconds."""
+
+    def __init__(self, start_us: int = 0) -> None:
+        self._now_us = int(start_us)
+
+    @property
+    def now_us(self) -> int:
+        """Current simulated time [µs]."""
+        return self._now_us
+
+    @property
+    def now_s(self) -> float:
+        """Current simulated time [s]."""
+        return self._now_us * 1e-6
+
+    def advance(self, dt_us: int) -> int:
+        """Move time forward by ``dt_us`` microseconds and return the new time [µs]."""
+        if dt_us <= 0:
+            raise ValueError(f"clock step must be positive, got {dt_us} µs")
+        self._now_us += int(dt_us)
+        return self._now_us
+
+
+def period_us(rate_hz: float) -> int:
+    """Whole-microsecond period of a rate; refuses rates that do not divide 1 s evenly."""
+    if rate_hz <= 0:
+        raise ValueError(f"rate must be positive, got {rate_hz} Hz")
+    period = 1_000_000 / rate_hz
+    if abs(period - round(period)) > 1e-9:
+        raise ValueError(f"{rate_hz} Hz has no whole-microsecond period")
+    return round(period)
