@@ -144,3 +144,24 @@ class WheelCommands:
 
     left_rad_s: float
     right_rad_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class LidarScan:
+    """One planar LIDAR sweep, the source of MAVLink OBSTACLE_DISTANCE.
+
+    Attributes:
+        time_us: time of the sweep [µs].
+        angles_rad: beam azimuths in the sensor plane, measured from the body's forward
+            axis, positive clockwise seen from above (towards the right, as FRD and
+            OBSTACLE_DISTANCE count them) [rad].
+        ranges_m: distance along each beam, clipped to [min_range_m, max_range_m];
+            ``max_range_m`` means no return [m].
+        min_range_m, max_range_m: the sensor's measurable interval [m].
+    """
+
+    time_us: int
+    angles_rad: NDArray[np.float64]
+    ranges_m: NDArray[np.float64]
+    min_range_m: float
+    max_range_m: float

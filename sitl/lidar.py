@@ -1,0 +1,120 @@
+"""Planar scanning LIDAR: beam geometry, range clipping and noise, batched over vehicles.
+
+The beam layouts are the paper's (DESIGN.md, "the two tasks"):
+
+- aerial: 20 beams over 270°, beam k at −135° + 13.5°·(k + ½), 0.1–10 m, 5 Hz (the
+  authors' LIDAR ran at 5 Hz);
+- terrestrial: 10 beams over 360°, beam k at 36°·k, 0.12–3.5 m (TurtleBot3's LDS-01).
+
+Azimuths are counted from the body's forward axis, positive clockwise seen from above
+(the FRD and OBSTACLE_DISTANCE convention). Beams lie in the body's x-y plane, so a
+tilted vehicle tilts its scan and a low beam can hit the ground, as a real one does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.hardware import LidarScan
+from autopilot.params import check_params, param
+from autopilot.rotation import dcm_from_quat
+from sitl.clock import period_us
+from sitl.geometry import GeometryEngine
+from sitl.state import VehicleState
+
+
+@dataclass(frozen=True)
+class LidarParams:
+    """A planar LIDAR's layout and error model."""
+
+    beams: int = param(20, unit="", min=1, max=1024, doc="Number of beams.")
+    first_azimuth_rad: float = param(
+        math.radians(-135 + 13.5 / 2), unit="rad", min=-math.pi, max=math.pi,
+        doc="Azimuth of beam 0 from forward, clockwise positive.",
+    )  # fmt: skip
+    spacing_rad: float = param(
+        math.radians(13.5), unit="rad", min=1e-4, max=math.pi, doc="Angle between beams."
+    )
+    min_range_m: float = param(0.1, unit="m", min=0.0, max=10.0, doc="Nearest measurable range.")
+    max_range_m: float = param(10.0, unit="m", min=0.1, max=100.0, doc="Farthest range.")
+    noise_std_m: float = param(
+        0.01, unit="m", min=0.0, max=1.0, doc="Gaussian range noise (1 σ) on returns."
+    )
+    rate_hz: float = param(5.0, unit="Hz", min=0.5, max=100.0, doc="Sweep rate.")
+    mount_frd_m: tuple[float, float, float] = param(
+        (0.0, 0.0, 0.0), unit="m", min=-1.0, max=1.0,
+        doc="Sensor position in the body frame FRD (negative z is above the body origin).",
+    )  # fmt: skip
+
+    def __post_init__(self) -> None:
+        check_params(self)
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError(f"min_range_m {self.min_range_m} must be below max_range_m")
+
+    @property
+    def azimuths_rad(self) -> NDArray[np.float64]:
+        """Beam azimuths [rad]."""
+        return self.first_azimuth_rad + self.spacing_rad * np.arange(self.beams, dtype=np.float64)
+
+
+AERIAL_LIDAR = LidarParams()
+TERRESTRIAL_LIDAR = LidarParams(
+    beams=10,
+    first_azimuth_rad=0.0,
+    spacing_rad=math.radians(36.0),
+    min_range_m=0.12,
+    max_range_m=3.5,
+    noise_std_m=0.01,
+    rate_hz=5.0,
+    # TurtleBot3 Burger's LDS-01 sits about 0.17 m above the ground.
+    mount_frd_m=(0.0, 0.0, -0.17),
+)
+
+
+class Lidar:
+    """A LIDAR looking into a world through a geometry engine."""
+
+    def __init__(
+        self, params: LidarParams, geometry: GeometryEngine, rng: np.random.Generator
+    ) -> None:
+        self.params = params
+        self.geometry = geometry
+        self._rng = rng
+        az = params.azimuths_rad
+        self._beams_frd = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], axis=1)
+        self._mount = np.asarray(params.mount_frd_m, dtype=np.float64)
+        self._period_us = period_us(params.rate_hz)
+        self._next_us = 0
+
+    def scan(
+        self, positions_ned: NDArray[np.float64], rotations: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Ranges (N, beams) [m] for N vehicles at positions (N, 3) with body->NED
+        rotation matrices (N, 3, 3); clipped, no return reads ``max_range_m``."""
+        p = self.params
+        positions_ned = np.asarray(positions_ned, dtype=np.float64).reshape(-1, 3)
+        rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+        origins = positions_ned + rotations @ self._mount
+        directions = np.einsum("nij,bj->nbi", rotations, self._beams_frd)
+        n, beams = len(positions_ned), p.beams
+        ranges = self.geometry.cast_rays(
+            np.repeat(origins, beams, axis=0), directions.reshape(-1, 3), p.max_range_m
+        ).reshape(n, beams)
+        hit = np.isfinite(ranges)
+        if p.noise_std_m > 0:
+            ranges = ranges + self._rng.normal(0.0, p.noise_std_m, size=ranges.shape)
+        ranges = np.where(hit, np.clip(ranges, p.min_range_m, p.max_range_m), p.max_range_m)
+        return ranges
+
+    def poll(self, state: VehicleState) -> LidarScan | None:
+        """A sweep when one is due at the sensor rate, else ``None``."""
+        if state.time_us < self._next_us:
+            return None
+        self._next_us = state.time_us - state.time_us % self._period_us + self._period_us
+        ranges = self.scan(state.position_ned[None], dcm_from_quat(state.quaternion)[None])[0]
+        p = self.params
+        return LidarScan(state.time_us, p.azimuths_rad, ranges, p.min_range_m, p.max_range_m)

@@ -1,0 +1,557 @@
+"""Worlds as data: arenas, obstacles and the rules for sampling starts and goals.
+
+A world is a square arena with walls at ±``half_size`` in x (north) and y (east), vertical
+extruded obstacles (cylinders and yaw-rotated boxes) standing on the ground (NED z = 0,
+so an obstacle of height h spans z ∈ [−h, 0]), and spawn rules. The four worlds of the
+paper ship as TOML files in ``sitl/worlds/``; :func:`procedural_world` generates seeded
+random ones.
+
+The schema of a world file (all lengths in metres)::
+
+    name = "aerial-train"
+    robot = "aerial"                 # "aerial" or "terrestrial"
+    description = "…"
+
+    [arena]
+    half_size = 5.0                  # walls at ±half_size
+    height = 5.0                     # wall height
+
+    [spawn]
+    clearance = 1.0                  # starts/goals this far from obstacles and walls
+    min_start_goal = 3.0             # start-goal distance at least this
+    altitude = [0.5, 4.0]            # aerial only: start and goal heights above ground
+
+    [[obstacle]]
+    shape = "cylinder"               # or "box"
+    center = [2.0, 2.0]              # x (north), y (east)
+    radius = 0.6                     # cylinder only
+    size = [0.5, 0.5]                # box only: full extent along its own x and y
+    yaw = 0.0                        # box only [rad]
+    height = 5.0                     # optional; default: the wall height
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import tomli_w
+from numpy.typing import NDArray
+
+Robot = Literal["aerial", "terrestrial"]
+ROBOTS: tuple[Robot, ...] = ("aerial", "terrestrial")
+
+WALL_THICKNESS_M = 0.2
+"""Walls are solid slabs this thick outside the arena boundary [m]."""
+
+FREE_SPACE_GRID_M = 0.05
+"""Cell size of the grid on which start/goal feasibility is checked [m]."""
+
+
+class WorldError(ValueError):
+    """A world file or definition that cannot be used; the message names where and why."""
+
+
+@dataclass(frozen=True, slots=True)
+class Cylinder:
+    """A vertical cylinder standing on the ground.
+
+    Attributes:
+        x, y: centre in NED [m].
+        radius: [m].
+        height: top at z = −height [m].
+    """
+
+    x: float
+    y: float
+    radius: float
+    height: float
+
+
+@dataclass(frozen=True, slots=True)
+class Box:
+    """A vertical box standing on the ground, rotated about the vertical axis.
+
+    Attributes:
+        x, y: centre in NED [m].
+        half_x, half_y: half extents along the box's own axes [m].
+        yaw: rotation of the box's x axis from north, clockwise seen from above [rad].
+        height: top at z = −height [m].
+    """
+
+    x: float
+    y: float
+    half_x: float
+    half_y: float
+    yaw: float
+    height: float
+
+
+Obstacle = Cylinder | Box
+
+
+@dataclass(frozen=True, slots=True)
+class SpawnRules:
+    """How starts and goals are drawn in a world.
+
+    Attributes:
+        clearance: minimum distance of a start or goal from obstacles and walls [m].
+        min_start_goal: minimum start-to-goal distance (3D for aerial) [m].
+        altitude: (low, high) height above ground of starts and goals [m]; ``None`` for
+            ground robots.
+    """
+
+    clearance: float
+    min_start_goal: float
+    altitude: tuple[float, float] | None
+
+
+@dataclass(frozen=True)
+class World:
+    """An arena with its obstacles and spawn rules; geometry in the local NED frame."""
+
+    name: str
+    robot: Robot
+    description: str
+    half_size: float
+    height: float
+    obstacles: tuple[Obstacle, ...]
+    spawn: SpawnRules
+
+    @property
+    def cylinders(self) -> tuple[Cylinder, ...]:
+        return tuple(o for o in self.obstacles if isinstance(o, Cylinder))
+
+    @property
+    def boxes(self) -> tuple[Box, ...]:
+        """The box obstacles, without the walls."""
+        return tuple(o for o in self.obstacles if isinstance(o, Box))
+
+    @cached_property
+    def walls(self) -> tuple[Box, ...]:
+        """The four walls as boxes just outside the arena boundary (N, S, E, W)."""
+        h, t = self.half_size, WALL_THICKNESS_M
+        long_half = h + t
+        return (
+            Box(h + t / 2, 0.0, t / 2, long_half, 0.0, self.height),
+            Box(-h - t / 2, 0.0, t / 2, long_half, 0.0, self.height),
+            Box(0.0, h + t / 2, long_half, t / 2, 0.0, self.height),
+            Box(0.0, -h - t / 2, long_half, t / 2, 0.0, self.height),
+        )
+
+    def clearance_xy(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Horizontal distance from points (…, 2) to the nearest obstacle or wall [m].
+
+        Negative inside an obstacle or outside the arena. Obstacle heights are ignored:
+        this is the footprint view used for spawning and ground robots.
+        """
+        points = np.asarray(points, dtype=np.float64)
+        walls = self.half_size - np.max(np.abs(points), axis=-1)
+        result: NDArray[np.float64] = walls
+        for cylinder in self.cylinders:
+            d = np.hypot(points[..., 0] - cylinder.x, points[..., 1] - cylinder.y)
+            result = np.minimum(result, d - cylinder.radius)
+        for box in self.boxes:
+            result = np.minimum(result, _box_sdf_xy(box, points))
+        return result
+
+    def free_space_mask(self, clearance: float) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """Grid cells whose centres lie at least ``clearance`` from everything.
+
+        Returns the boolean mask (rows along x, columns along y) and the cell-centre
+        coordinates along one axis [m].
+        """
+        n = math.ceil(2 * self.half_size / FREE_SPACE_GRID_M)
+        cell = 2 * self.half_size / n
+        axis = np.arange(n, dtype=np.float64) * cell + (cell / 2 - self.half_size)
+        gx, gy = np.meshgrid(axis, axis, indexing="ij")
+        return self.clearance_xy(np.stack([gx, gy], axis=-1)) >= clearance, axis
+
+    @cached_property
+    def spawn_region(self) -> NDArray[np.float64]:
+        """Centres (K, 2) of the grid cells where starts and goals may be placed [m].
+
+        The largest connected piece of the free space at the spawn clearance, so every
+        start can reach every goal; empty when the world admits no spawn at all.
+        """
+        mask, axis = self.free_space_mask(self.spawn.clearance)
+        ii, jj = np.nonzero(_largest_component(mask))
+        return np.stack([axis[ii], axis[jj]], axis=-1)
+
+    def check_feasible(self) -> None:
+        """Raise :class:`WorldError` unless starts and goals can be drawn per the rules."""
+        region = self.spawn_region
+        if len(region) == 0:
+            raise WorldError(f"world {self.name!r}: no free space at the spawn clearance")
+        span = np.max(region, axis=0) - np.min(region, axis=0)
+        if float(np.hypot(*span)) < self.spawn.min_start_goal:
+            raise WorldError(
+                f"world {self.name!r}: free space too small for start-goal distance "
+                f"{self.spawn.min_start_goal} m"
+            )
+
+    def sample_start_goal(
+        self, rng: np.random.Generator, max_tries: int = 10_000
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Draw a start and a goal in NED [m] (z = −altitude for aerial, 0 for ground).
+
+        Both lie in :attr:`spawn_region` (jittered inside their grid cell and re-checked
+        for clearance) and at least ``min_start_goal`` apart.
+        """
+        region = self.spawn_region
+        if len(region) == 0:
+            raise WorldError(f"world {self.name!r}: no free space at the spawn clearance")
+        for _ in range(max_tries):
+            start, goal = self._sample_point(rng, region), self._sample_point(rng, region)
+            if start is None or goal is None:
+                continue
+            if float(np.linalg.norm(goal - start)) >= self.spawn.min_start_goal:
+                return start, goal
+        raise WorldError(f"world {self.name!r}: no start/goal pair found in {max_tries} tries")
+
+    def _sample_point(
+        self, rng: np.random.Generator, region: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
+        centre = region[rng.integers(len(region))]
+        xy = centre + rng.uniform(-0.5, 0.5, size=2) * FREE_SPACE_GRID_M
+        if float(self.clearance_xy(xy)) < self.spawn.clearance:
+            return None
+        z = 0.0
+        if self.spawn.altitude is not None:
+            z = -float(rng.uniform(*self.spawn.altitude))
+        return np.array([xy[0], xy[1], z])
+
+    def to_toml(self) -> str:
+        """The world as a world file (round-trips through :func:`parse_world`)."""
+        return tomli_w.dumps(_world_to_dict(self))
+
+
+def _box_sdf_xy(box: Box, points: NDArray[np.float64]) -> NDArray[np.float64]:
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    dx, dy = points[..., 0] - box.x, points[..., 1] - box.y
+    qx = np.abs(c * dx + s * dy) - box.half_x
+    qy = np.abs(-s * dx + c * dy) - box.half_y
+    outside = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
+    inside = np.minimum(np.maximum(qx, qy), 0.0)
+    result: NDArray[np.float64] = outside + inside
+    return result
+
+
+def _largest_component(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The largest 4-connected component of a boolean grid (iterative flood fill)."""
+    labels = np.zeros(mask.shape, dtype=np.int32)
+    best_label, best_size, label = 0, 0, 0
+    rows, cols = mask.shape
+    for start in zip(*np.nonzero(mask), strict=True):
+        if labels[start]:
+            continue
+        label += 1
+        labels[start] = label
+        stack, size = [start], 0
+        while stack:
+            i, j = stack.pop()
+            size += 1
+            for ni, nj in ((i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)):
+                if 0 <= ni < rows and 0 <= nj < cols and mask[ni, nj] and not labels[ni, nj]:
+                    labels[ni, nj] = label
+                    stack.append((ni, nj))
+        if size > best_size:
+            best_label, best_size = label, size
+    result: NDArray[np.bool_] = labels == best_label if best_size else np.zeros_like(mask)
+    return result
+
+
+# ---------------------------------------------------------------------------- parsing
+
+
+class _Fields:
+    """Typed reads from one TOML table, each failure naming the file and the field."""
+
+    def __init__(self, table: Mapping[str, Any], where: str, source: str) -> None:
+        self.table, self.where, self.source = table, where, source
+
+    def error(self, name: str, reason: str) -> WorldError:
+        return WorldError(f"{self.source}: {self.where}{name}: {reason}")
+
+    def _get(self, name: str, default: Any) -> Any:
+        if name in self.table:
+            return self.table[name]
+        if default is _REQUIRED:
+            raise self.error(name, "missing")
+        return default
+
+    def number(self, name: str, default: Any = None, *, positive: bool = True) -> float:
+        value = self._get(name, _REQUIRED if default is None else default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(name, f"expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise self.error(name, f"must be finite, got {value!r}")
+        if positive and value <= 0:
+            raise self.error(name, f"must be positive, got {value!r}")
+        return float(value)
+
+    def pair(self, name: str, *, required: bool = True) -> tuple[float, float] | None:
+        value = self._get(name, _REQUIRED if required else None)
+        if value is None:
+            return None
+        ok = isinstance(value, list) and len(value) == 2
+        if not ok or not all(isinstance(v, int | float) and math.isfinite(v) for v in value):
+            raise self.error(name, f"expected two finite numbers, got {value!r}")
+        return float(value[0]), float(value[1])
+
+    def text(self, name: str, default: Any = None) -> str:
+        value = self._get(name, _REQUIRED if default is None else default)
+        if not isinstance(value, str):
+            raise self.error(name, f"expected a string, got {value!r}")
+        return value
+
+    def table_of(self, name: str) -> _Fields:
+        value = self._get(name, _REQUIRED)
+        if not isinstance(value, dict):
+            raise self.error(name, "expected a table")
+        return _Fields(value, f"{self.where}{name}.", self.source)
+
+    def reject_unknown(self, known: set[str]) -> None:
+        unknown = sorted(set(self.table) - known)
+        if unknown:
+            raise self.error(unknown[0], f"unknown field (known: {', '.join(sorted(known))})")
+
+
+_REQUIRED = object()
+
+
+def parse_world(text: str, source: str = "<string>") -> World:
+    """Build a :class:`World` from world-file text; errors name the source and field."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise WorldError(f"{source}: not valid TOML: {exc}") from exc
+    top = _Fields(data, "", source)
+    top.reject_unknown({"name", "robot", "description", "arena", "spawn", "obstacle"})
+    robot = top.text("robot")
+    if robot not in ROBOTS:
+        raise top.error("robot", f"must be one of {', '.join(ROBOTS)}, got {robot!r}")
+    arena = top.table_of("arena")
+    arena.reject_unknown({"half_size", "height"})
+    half_size, height = arena.number("half_size"), arena.number("height")
+    spawn_fields = top.table_of("spawn")
+    spawn_fields.reject_unknown({"clearance", "min_start_goal", "altitude"})
+    altitude = spawn_fields.pair("altitude", required=robot == "aerial")
+    if altitude is not None and not 0 < altitude[0] <= altitude[1] < height:
+        raise spawn_fields.error("altitude", f"need 0 < low <= high < arena height, got {altitude}")
+    spawn = SpawnRules(
+        clearance=spawn_fields.number("clearance", positive=False),
+        min_start_goal=spawn_fields.number("min_start_goal"),
+        altitude=altitude,
+    )
+    raw_obstacles = data.get("obstacle", [])
+    if not isinstance(raw_obstacles, list):
+        raise top.error("obstacle", "expected an array of tables ([[obstacle]])")
+    obstacles = tuple(
+        _parse_obstacle(raw, f"obstacle[{i}].", source, half_size, height)
+        for i, raw in enumerate(raw_obstacles)
+    )
+    world = World(
+        name=top.text("name"),
+        robot=robot,
+        description=top.text("description", ""),
+        half_size=half_size,
+        height=height,
+        obstacles=obstacles,
+        spawn=spawn,
+    )
+    try:
+        world.check_feasible()
+    except WorldError as exc:
+        raise WorldError(f"{source}: {exc}") from exc
+    return world
+
+
+def _parse_obstacle(
+    raw: Any, where: str, source: str, half_size: float, arena_height: float
+) -> Obstacle:
+    if not isinstance(raw, dict):
+        raise WorldError(f"{source}: {where.rstrip('.')}: expected a table")
+    f = _Fields(raw, where, source)
+    shape = f.text("shape")
+    centre = f.pair("center")
+    assert centre is not None
+    height = f.number("height", arena_height)
+    if abs(centre[0]) >= half_size or abs(centre[1]) >= half_size:
+        raise f.error("center", f"{centre} lies outside the arena (±{half_size} m)")
+    if shape == "cylinder":
+        f.reject_unknown({"shape", "center", "radius", "height"})
+        return Cylinder(centre[0], centre[1], f.number("radius"), height)
+    if shape == "box":
+        f.reject_unknown({"shape", "center", "size", "yaw", "height"})
+        size = f.pair("size")
+        assert size is not None
+        if min(size) <= 0:
+            raise f.error("size", f"must be positive, got {size}")
+        yaw = f.number("yaw", 0.0, positive=False)
+        return Box(centre[0], centre[1], size[0] / 2, size[1] / 2, yaw, height)
+    raise f.error("shape", f"must be 'cylinder' or 'box', got {shape!r}")
+
+
+def _world_to_dict(world: World) -> dict[str, Any]:
+    spawn: dict[str, Any] = {
+        "clearance": world.spawn.clearance,
+        "min_start_goal": world.spawn.min_start_goal,
+    }
+    if world.spawn.altitude is not None:
+        spawn["altitude"] = list(world.spawn.altitude)
+    obstacles: list[dict[str, Any]] = []
+    for o in world.obstacles:
+        if isinstance(o, Cylinder):
+            obstacles.append(
+                {"shape": "cylinder", "center": [o.x, o.y], "radius": o.radius, "height": o.height}
+            )
+        else:
+            obstacles.append(
+                {
+                    "shape": "box",
+                    "center": [o.x, o.y],
+                    "size": [2 * o.half_x, 2 * o.half_y],
+                    "yaw": o.yaw,
+                    "height": o.height,
+                }
+            )
+    return {
+        "name": world.name,
+        "robot": world.robot,
+        "description": world.description,
+        "arena": {"half_size": world.half_size, "height": world.height},
+        "spawn": spawn,
+        "obstacle": obstacles,
+    }
+
+
+# ---------------------------------------------------------------------------- registry
+
+
+def _world_files() -> Iterator[Any]:
+    for entry in resources.files("sitl").joinpath("worlds").iterdir():
+        if entry.name.endswith(".toml"):
+            yield entry
+
+
+def world_names() -> list[str]:
+    """Names of the worlds shipped with navstack."""
+    return sorted(entry.name.removesuffix(".toml") for entry in _world_files())
+
+
+def load_world(name_or_path: str | Path) -> World:
+    """A shipped world by name (``aerial-train``) or any world file by path."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise WorldError(f"{path}: cannot read: {exc.strerror}") from exc
+        return parse_world(text, str(path))
+    for entry in _world_files():
+        if entry.name == f"{name_or_path}.toml":
+            return parse_world(entry.read_text(), f"sitl/worlds/{entry.name}")
+    raise WorldError(f"no world named {name_or_path!r} (known: {', '.join(world_names())})")
+
+
+# ---------------------------------------------------------------------------- procedural
+
+
+@dataclass(frozen=True, slots=True)
+class ProceduralSpec:
+    """What a procedural world may contain.
+
+    Attributes:
+        robot: which task's arena and spawn rules to use.
+        obstacle_count: (min, max) number of obstacles.
+        box_fraction: probability that an obstacle is a box rather than a cylinder.
+        size: (min, max) cylinder radius or box half extent [m].
+        min_gap: minimum horizontal gap between obstacles [m].
+    """
+
+    robot: Robot
+    obstacle_count: tuple[int, int]
+    box_fraction: float
+    size: tuple[float, float]
+    min_gap: float
+
+
+PROCEDURAL_DEFAULTS: dict[Robot, ProceduralSpec] = {
+    "aerial": ProceduralSpec("aerial", (2, 6), 0.5, (0.3, 0.9), 0.8),
+    "terrestrial": ProceduralSpec("terrestrial", (2, 6), 0.5, (0.15, 0.35), 0.35),
+}
+
+_ARENAS: dict[Robot, tuple[float, float, SpawnRules]] = {
+    "aerial": (5.0, 5.0, SpawnRules(1.0, 3.0, (0.5, 4.0))),
+    "terrestrial": (2.5, 0.5, SpawnRules(0.4, 1.0, None)),
+}
+
+
+def procedural_world(
+    seed: int, robot: Robot = "aerial", spec: ProceduralSpec | None = None
+) -> World:
+    """A seeded random world: the task's arena with random cylinders and boxes.
+
+    Obstacles keep ``min_gap`` from each other and from the walls; the draw is repeated
+    (deterministically, from the same seed) until the world passes
+    :meth:`World.check_feasible`, so starts and goals can always be sampled.
+    """
+    spec = spec or PROCEDURAL_DEFAULTS[robot]
+    half_size, height, spawn = _ARENAS[robot]
+    rng = np.random.default_rng(seed)
+    for _attempt in range(100):
+        count = int(rng.integers(spec.obstacle_count[0], spec.obstacle_count[1] + 1))
+        obstacles: list[Obstacle] = []
+        for _ in range(200 * count):
+            if len(obstacles) == count:
+                break
+            candidate = _random_obstacle(rng, spec, half_size, height)
+            if _fits(candidate, obstacles, spec.min_gap, half_size):
+                obstacles.append(candidate)
+        world = World(
+            name=f"procedural-{robot}-{seed}",
+            robot=robot,
+            description=f"procedural {robot} world, seed {seed}, {len(obstacles)} obstacles",
+            half_size=half_size,
+            height=height,
+            obstacles=tuple(obstacles),
+            spawn=spawn,
+        )
+        try:
+            world.check_feasible()
+        except WorldError:
+            continue
+        return world
+    raise WorldError(f"no feasible procedural {robot} world for seed {seed}")
+
+
+def _random_obstacle(
+    rng: np.random.Generator, spec: ProceduralSpec, half_size: float, height: float
+) -> Obstacle:
+    x, y = rng.uniform(-half_size, half_size, size=2)
+    if rng.random() < spec.box_fraction:
+        hx, hy = rng.uniform(*spec.size, size=2)
+        return Box(float(x), float(y), float(hx), float(hy), float(rng.uniform(0, np.pi)), height)
+    return Cylinder(float(x), float(y), float(rng.uniform(*spec.size)), height)
+
+
+def _footprint_radius(o: Obstacle) -> float:
+    return o.radius if isinstance(o, Cylinder) else math.hypot(o.half_x, o.half_y)
+
+
+def _fits(candidate: Obstacle, placed: list[Obstacle], gap: float, half_size: float) -> bool:
+    r = _footprint_radius(candidate)
+    if max(abs(candidate.x), abs(candidate.y)) + r + gap > half_size:
+        return False
+    return all(
+        math.hypot(candidate.x - o.x, candidate.y - o.y) >= r + _footprint_radius(o) + gap
+        for o in placed
+    )

@@ -1,0 +1,170 @@
+"""Worlds as data: the shipped arenas, parsing errors, procedural generation, spawning."""
+
+import numpy as np
+import pytest
+
+from sitl.world import (
+    Box,
+    Cylinder,
+    WorldError,
+    load_world,
+    parse_world,
+    procedural_world,
+    world_names,
+)
+
+VALID = """
+name = "t"
+robot = "terrestrial"
+[arena]
+half_size = 2.5
+height = 0.5
+[spawn]
+clearance = 0.4
+min_start_goal = 1.0
+[[obstacle]]
+shape = "box"
+center = [1.0, 1.0]
+size = [0.5, 0.5]
+"""
+
+
+def test_the_four_paper_worlds_ship() -> None:
+    assert world_names() == [
+        "aerial-train",
+        "aerial-unknown",
+        "terrestrial-train",
+        "terrestrial-unknown",
+    ]
+
+
+def test_shipped_worlds_match_the_paper_geometry() -> None:
+    train = load_world("aerial-train")
+    assert train.half_size == 5.0 and train.robot == "aerial"
+    assert sorted((c.x, c.y, c.radius) for c in train.cylinders) == [
+        (-2.0, -2.0, 0.6),
+        (-2.0, 2.0, 0.6),
+        (2.0, -2.0, 0.6),
+        (2.0, 2.0, 0.6),
+    ]
+    assert all(c.height == train.height for c in train.cylinders)
+    unknown = load_world("aerial-unknown")
+    assert [(c.x, c.y, c.radius) for c in unknown.cylinders] == [(0.0, 0.0, 1.0)]
+    ground_train = load_world("terrestrial-train")
+    assert ground_train.half_size == 2.5
+    assert {(c.x, c.y) for c in ground_train.cylinders} == {(0, 0.6), (-0.55, -0.35), (0.55, -0.35)}
+    boxes = load_world("terrestrial-unknown").boxes
+    assert {(b.x, b.y, 2 * b.half_x, 2 * b.half_y) for b in boxes} == {
+        (sx, sy, 0.5, 0.5) for sx in (-1.0, 1.0) for sy in (-1.0, 1.0)
+    }
+
+
+@pytest.mark.parametrize(
+    ("edit", "field", "reason"),
+    [
+        (('robot = "terrestrial"', 'robot = "boat"'), "robot", "must be one of"),
+        (("half_size = 2.5", "half_size = -1"), "arena.half_size", "must be positive"),
+        (("height = 0.5", 'height = "tall"'), "arena.height", "expected a number"),
+        (('shape = "box"', 'shape = "cone"'), "obstacle[0].shape", "must be 'cylinder' or 'box'"),
+        (("center = [1.0, 1.0]", "center = [1.0]"), "obstacle[0].center", "two finite numbers"),
+        (("center = [1.0, 1.0]", "center = [9.0, 1.0]"), "obstacle[0].center", "outside the arena"),
+        (("size = [0.5, 0.5]", "size = [0.5, 0.5]\nradius = 1"), "obstacle[0].radius", "unknown"),
+        (("min_start_goal = 1.0\n", ""), "spawn.min_start_goal", "missing"),
+        (("[arena]", "colour = 1\n[arena]"), "colour", "unknown field"),
+    ],
+)
+def test_malformed_world_names_file_field_and_reason(
+    edit: tuple[str, str], field: str, reason: str
+) -> None:
+    text = VALID.replace(*edit)
+    with pytest.raises(WorldError) as info:
+        parse_world(text, "bad.toml")
+    message = str(info.value)
+    assert message.startswith("bad.toml: ")
+    assert field in message and reason in message
+
+
+def test_invalid_toml_and_infeasible_worlds_are_rejected() -> None:
+    with pytest.raises(WorldError, match=r"bad\.toml: not valid TOML"):
+        parse_world("name = ", "bad.toml")
+    crowded = VALID.replace("size = [0.5, 0.5]", "size = [4.9, 4.9]").replace(
+        "center = [1.0, 1.0]", "center = [0.0, 0.0]"
+    )
+    with pytest.raises(WorldError, match="no free space"):
+        parse_world(crowded, "crowded.toml")
+
+
+def test_load_world_by_path_and_unknown_name(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "mine.toml"
+    path.write_text(VALID)
+    assert load_world(path).boxes == (Box(1.0, 1.0, 0.25, 0.25, 0.0, 0.5),)
+    with pytest.raises(WorldError, match="no world named 'nowhere'"):
+        load_world("nowhere")
+
+
+@pytest.mark.parametrize("name", world_names())
+def test_world_file_round_trips(name: str) -> None:
+    world = load_world(name)
+    assert parse_world(world.to_toml()) == world
+
+
+@pytest.mark.parametrize("name", world_names())
+def test_sampled_starts_and_goals_obey_the_spawn_rules(name: str) -> None:
+    world = load_world(name)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        start, goal = world.sample_start_goal(rng)
+        for point in (start, goal):
+            assert world.clearance_xy(point[:2]) >= world.spawn.clearance
+            if world.spawn.altitude is None:
+                assert point[2] == 0.0
+            else:
+                low, high = world.spawn.altitude
+                assert low <= -point[2] <= high
+        assert np.linalg.norm(goal - start) >= world.spawn.min_start_goal
+
+
+def test_sampling_is_seeded() -> None:
+    world = load_world("aerial-train")
+    first = [world.sample_start_goal(np.random.default_rng(7)) for _ in range(2)]
+    assert np.array_equal(first[0][0], first[1][0]) and np.array_equal(first[0][1], first[1][1])
+    other = world.sample_start_goal(np.random.default_rng(8))
+    assert not np.array_equal(first[0][0], other[0])
+
+
+def test_clearance_of_cylinder_box_and_walls() -> None:
+    world = parse_world(
+        VALID + '[[obstacle]]\nshape = "cylinder"\ncenter = [-1.0, -1.0]\nradius = 0.5\n'
+    )
+    assert world.clearance_xy(np.array([-1.0, 0.0])) == pytest.approx(0.5)  # cylinder
+    assert world.clearance_xy(np.array([1.0, 0.5])) == pytest.approx(0.25)  # box face
+    assert world.clearance_xy(np.array([0.0, 2.0])) == pytest.approx(0.5)  # wall
+    assert world.clearance_xy(np.array([1.0, 1.0])) == pytest.approx(-0.25)  # inside box
+
+
+@pytest.mark.parametrize("robot", ["aerial", "terrestrial"])
+def test_procedural_worlds_are_seeded_varied_and_feasible(robot: str) -> None:
+    worlds = [procedural_world(seed, robot) for seed in range(20)]  # type: ignore[arg-type]
+    assert procedural_world(3, robot) == worlds[3]  # type: ignore[arg-type]
+    layouts = {w.obstacles for w in worlds}
+    assert len(layouts) == 20
+    kinds = {type(o) for w in worlds for o in w.obstacles}
+    assert kinds == {Cylinder, Box}
+    rng = np.random.default_rng(0)
+    for world in worlds:
+        world.check_feasible()
+        start, goal = world.sample_start_goal(rng)
+        assert np.linalg.norm(goal - start) >= world.spawn.min_start_goal
+        assert parse_world(world.to_toml()) == world
+
+
+def test_spawn_region_is_one_connected_piece() -> None:
+    # A wall of boxes splits the arena; only the larger side may host starts and goals.
+    splitter = "".join(
+        f'[[obstacle]]\nshape = "box"\ncenter = [0.8, {y}]\nsize = [0.2, 0.6]\n'
+        for y in (-2.2, -1.6, -1.0, -0.4, 0.2, 0.8, 1.4, 2.0)
+    )
+    world = parse_world(VALID.split("[[obstacle]]")[0] + splitter)
+    region = world.spawn_region
+    assert len(region) > 0
+    assert np.all(region[:, 0] < 0.8)
