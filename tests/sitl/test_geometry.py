@@ -27,14 +27,14 @@ def random_free_rays(
 
 
 @pytest.fixture(scope="module", params=world_names())
-def engines(request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
+def engines(request: pytest.FixtureRequest):
     world = load_world(request.param)
     bullet = BulletGeometry(world)
     yield NumpyGeometry(world), bullet
     bullet.close()
 
 
-def test_ten_thousand_random_rays_agree_to_a_millimetre(engines) -> None:  # type: ignore[no-untyped-def]
+def test_ten_thousand_random_rays_agree_to_a_millimetre(engines) -> None:
     numpy_engine, bullet_engine = engines
     origins, directions = random_free_rays(numpy_engine, 10_000, seed=0)
     ours = numpy_engine.cast_rays(origins, directions, MAX_RANGE_M)
@@ -56,7 +56,7 @@ def test_ten_thousand_random_rays_agree_to_a_millimetre(engines) -> None:  # typ
     assert differ.sum() <= 10  # grazes are rare, not a hidden systematic error
 
 
-def test_clearance_agrees_in_free_space(engines) -> None:  # type: ignore[no-untyped-def]
+def test_clearance_agrees_in_free_space(engines) -> None:
     numpy_engine, bullet_engine = engines
     points, _ = random_free_rays(numpy_engine, 100, seed=1)
     ours = numpy_engine.clearance(points)

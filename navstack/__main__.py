@@ -1,0 +1,5 @@
+import sys
+
+from navstack.cli import main
+
+sys.exit(main())
