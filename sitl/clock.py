@@ -40,3 +40,24 @@ def period_us(rate_hz: float) -> int:
     if abs(period - round(period)) > 1e-9:
         raise ValueError(f"{rate_hz} Hz has no whole-microsecond period")
     return round(period)
+
+
+class SampleSchedule:
+    """Sample instants of a periodic device: the multiples of its whole-µs period.
+
+    A device polled at every physics step samples at the first step at or after each
+    multiple, so rates that do not divide the physics rate still average out exactly.
+    """
+
+    __slots__ = ("_next_us", "_period_us")
+
+    def __init__(self, rate_hz: float) -> None:
+        self._period_us = period_us(rate_hz)
+        self._next_us = 0
+
+    def due(self, time_us: int) -> bool:
+        """Whether a sample is due at ``time_us`` [µs]; a ``True`` answer consumes it."""
+        if time_us < self._next_us:
+            return False
+        self._next_us = (time_us // self._period_us + 1) * self._period_us
+        return True

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from autopilot.hardware import LidarScan
 from autopilot.params import check_params, param
 from autopilot.rotation import dcm_from_quat
-from sitl.clock import period_us
+from sitl.clock import SampleSchedule
 from sitl.geometry import GeometryEngine
 from sitl.state import VehicleState
 
@@ -87,8 +87,7 @@ class Lidar:
         az = params.azimuths_rad
         self._beams_frd = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], axis=1)
         self._mount = np.asarray(params.mount_frd_m, dtype=np.float64)
-        self._period_us = period_us(params.rate_hz)
-        self._next_us = 0
+        self._schedule = SampleSchedule(params.rate_hz)
 
     def scan(
         self, positions_ned: NDArray[np.float64], rotations: NDArray[np.float64]
@@ -112,9 +111,8 @@ class Lidar:
 
     def poll(self, state: VehicleState) -> LidarScan | None:
         """A sweep when one is due at the sensor rate, else ``None``."""
-        if state.time_us < self._next_us:
+        if not self._schedule.due(state.time_us):
             return None
-        self._next_us = state.time_us - state.time_us % self._period_us + self._period_us
         ranges = self.scan(state.position_ned[None], dcm_from_quat(state.quaternion)[None])[0]
         p = self.params
         return LidarScan(state.time_us, p.azimuths_rad, ranges, p.min_range_m, p.max_range_m)

@@ -19,14 +19,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.constants import STANDARD_GRAVITY_MPS2
 from autopilot.hardware import WheelCommands
 from autopilot.params import check_params, param
 from autopilot.rotation import quat_from_euler
 from sitl.clock import SimClock, period_us
 from sitl.state import VehicleState
 from sitl.world import World
-
-GRAVITY = 9.80665
 
 
 @dataclass(frozen=True)
@@ -150,6 +149,6 @@ class Rover:
             quaternion=quat_from_euler(0.0, 0.0, yaw),
             angular_velocity_frd=np.array([0.0, 0.0, w]),
             # Centripetal acceleration of a right turn points right (+y in FRD).
-            specific_force_frd=np.array([self._accel_forward, v * w, -GRAVITY]),
+            specific_force_frd=np.array([self._accel_forward, v * w, -STANDARD_GRAVITY_MPS2]),
             on_ground=True,
         )
