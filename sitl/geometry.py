@@ -18,7 +18,11 @@ are mapped with ``(x, y, z) -> (x, y, −z)``: a mirror, harmless for geometry q
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
+from collections.abc import Iterator
 from typing import Protocol
 
 import numpy as np
@@ -151,12 +155,28 @@ def _extruded_sdf(planar: Array, z: Array, height: Array) -> Array:
     return result
 
 
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence what the C library prints on connect ("argv[0]=", its build time), which
+    would otherwise land in the output of every command that builds a world."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 class BulletGeometry:
     """The world built in a private pybullet DIRECT client."""
 
     def __init__(self, world: World) -> None:
         self.world = world
-        self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        with _quiet_stdout():
+            self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         plane = self._client.createCollisionShape(pybullet.GEOM_PLANE)
         self._client.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane)
         for cylinder in world.cylinders:
