@@ -19,16 +19,17 @@ are mapped with ``(x, y, z) -> (x, y, −z)``: a mirror, harmless for geometry q
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import os
 import sys
 from collections.abc import Iterator
+from functools import cache
+from types import ModuleType
 from typing import Protocol
 
 import numpy as np
-import pybullet
 from numpy.typing import NDArray
-from pybullet_utils import bullet_client
 
 from sitl.world import Box, World
 
@@ -155,19 +156,35 @@ def _extruded_sdf(planar: Array, z: Array, height: Array) -> Array:
     return result
 
 
+_LIBC = ctypes.CDLL(None)
+
+
 @contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence what the C library prints on connect ("argv[0]=", its build time), which
-    would otherwise land in the output of every command that builds a world."""
+def _quiet_c_output() -> Iterator[None]:
+    """Silence what pybullet's C code prints on import and connect (its build time,
+    "argv[0]="), which would otherwise land in the output of every command."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
     try:
         with open(os.devnull, "w") as devnull:
             os.dup2(devnull.fileno(), 1)
+            os.dup2(devnull.fileno(), 2)
             yield
+            _LIBC.fflush(None)  # C stdio buffers its text and would print it at exit
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        for fd, original in zip((1, 2), saved, strict=True):
+            os.dup2(original, fd)
+            os.close(original)
+
+
+@cache
+def _pybullet() -> ModuleType:
+    """pybullet, imported quietly (it prints its build time on import)."""
+    with _quiet_c_output():
+        import pybullet
+
+    return pybullet
 
 
 class BulletGeometry:
@@ -175,7 +192,10 @@ class BulletGeometry:
 
     def __init__(self, world: World) -> None:
         self.world = world
-        with _quiet_stdout():
+        pybullet = _pybullet()
+        from pybullet_utils import bullet_client
+
+        with _quiet_c_output():
             self._client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         plane = self._client.createCollisionShape(pybullet.GEOM_PLANE)
         self._client.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane)
@@ -192,6 +212,7 @@ class BulletGeometry:
     def _add_mesh(
         self, vertices: Array, indices: list[int], xy: tuple[float, float], yaw: float
     ) -> None:
+        pybullet = _pybullet()
         shape = self._client.createCollisionShape(
             pybullet.GEOM_MESH,
             vertices=vertices.tolist(),

@@ -38,3 +38,10 @@ def test_a_malformed_world_file_exits_2_with_the_reason(
     bad.write_text('name = "x"\nrobot = "boat"\n')
     assert main(["worlds", "show", str(bad)]) == 2
     assert f"{bad}: robot: must be one of" in capsys.readouterr().err
+
+
+def test_simcheck_flies_drives_and_passes(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simcheck"]) == 0
+    out = capsys.readouterr().out
+    assert "FAIL" not in out
+    assert out.strip().endswith("9 passed, 0 failed")
