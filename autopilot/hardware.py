@@ -165,3 +165,20 @@ class LidarScan:
     ranges_m: NDArray[np.float64]
     min_range_m: float
     max_range_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class BatterySample:
+    """One smart-battery reading.
+
+    Attributes:
+        time_us: sample time [µs].
+        voltage_v: terminal voltage [V].
+        current_a: current drawn [A].
+        remaining: state of charge, 1 full to 0 empty.
+    """
+
+    time_us: int
+    voltage_v: float
+    current_a: float
+    remaining: float

@@ -1,0 +1,264 @@
+"""Flight tasks: what each mode and mission item asks of the controllers.
+
+After PX4's flight tasks: a task turns the navigation state into a
+:class:`TrajectorySetpoint` each step and says when it is done. Modes and mission items
+are built from the same few tasks, so a mission's LAND item lands exactly as LAND mode
+does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.params import check_params, param
+from autopilot.setpoints import NavState, TrajectorySetpoint
+
+Vector3 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class NavigatorParams:
+    """Speeds and tolerances of the automatic modes (PX4 names and meanings)."""
+
+    takeoff_altitude_m: float = param(
+        2.5, unit="m", min=0.3, max=100.0, doc="Takeoff altitude above home.",
+        name="MIS_TAKEOFF_ALT",
+    )  # fmt: skip
+    takeoff_speed_mps: float = param(
+        1.5, unit="m/s", min=0.3, max=5.0, doc="Takeoff climb rate.", name="MPC_TKO_SPEED"
+    )
+    land_speed_mps: float = param(
+        0.7, unit="m/s", min=0.2, max=3.0, doc="Final descent rate.", name="MPC_LAND_SPEED"
+    )
+    acceptance_radius_m: float = param(
+        0.3, unit="m", min=0.05, max=20.0, doc="Waypoint acceptance radius (horizontal).",
+        name="NAV_ACC_RAD",
+    )  # fmt: skip
+    altitude_acceptance_m: float = param(
+        0.2, unit="m", min=0.05, max=10.0, doc="Altitude acceptance of takeoff and waypoints.",
+        name="NAV_MC_ALT_RAD",
+    )  # fmt: skip
+    return_altitude_m: float = param(
+        3.0, unit="m", min=0.5, max=100.0, doc="RTL: climb at least to this above home.",
+        name="RTL_RETURN_ALT",
+    )  # fmt: skip
+
+    def __post_init__(self) -> None:
+        check_params(self)
+
+
+class FlightTask(Protocol):
+    """One piece of automatic flight."""
+
+    def update(self, nav: NavState) -> TrajectorySetpoint:
+        """The setpoint for this step."""
+        ...
+
+    @property
+    def done(self) -> bool:
+        """The task has achieved what it was for."""
+        ...
+
+
+def _vector(*values: float) -> Vector3:
+    return np.array(values, dtype=np.float64)
+
+
+class Hold:
+    """Hold the position and heading the vehicle had when the task started.
+
+    A ground vehicle holds by stopping (zero velocity, heading held).
+    """
+
+    def __init__(self, ground: bool = False) -> None:
+        self._ground = ground
+        self._setpoint: TrajectorySetpoint | None = None
+
+    def update(self, nav: NavState) -> TrajectorySetpoint:
+        if self._setpoint is None:
+            if self._ground:
+                self._setpoint = TrajectorySetpoint(velocity_ned=np.zeros(3), yaw=nav.yaw)
+            else:
+                self._setpoint = TrajectorySetpoint(
+                    position_ned=nav.position_ned.copy(), yaw=nav.yaw
+                )
+        return self._setpoint
+
+    @property
+    def done(self) -> bool:
+        return False  # holding is never finished
+
+
+class Takeoff:
+    """Climb straight up to ``altitude_m`` above ``home_z`` at the takeoff speed."""
+
+    def __init__(self, params: NavigatorParams, home_z: float, altitude_m: float) -> None:
+        self._params = params
+        self._target_z = home_z - altitude_m
+        self._anchor: Vector3 | None = None
+        self._yaw = math.nan
+        self._done = False
+
+    def update(self, nav: NavState) -> TrajectorySetpoint:
+        if self._anchor is None:
+            self._anchor, self._yaw = nav.position_ned[:2].copy(), nav.yaw
+        if abs(nav.position_ned[2] - self._target_z) <= self._params.altitude_acceptance_m:
+            self._done = True
+        # Climbing at a set rate while the height is far; the position loop takes over
+        # near the target so the climb ends without overshoot.
+        climb = -self._params.takeoff_speed_mps
+        remaining = self._target_z - nav.position_ned[2]
+        feed_forward = climb if remaining < -1.0 else math.nan
+        return TrajectorySetpoint(
+            position_ned=_vector(self._anchor[0], self._anchor[1], self._target_z),
+            velocity_ned=_vector(math.nan, math.nan, feed_forward),
+            yaw=self._yaw,
+        )
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+
+class Land:
+    """Descend at the landing speed over the current (or a given) spot until landed.
+
+    ``without_position``: descend blind (velocity only), what PX4 does when it has lost
+    its position estimate.
+    """
+
+    def __init__(
+        self,
+        params: NavigatorParams,
+        spot_ne: Vector3 | None = None,
+        without_position: bool = False,
+    ) -> None:
+        self._params = params
+        self._spot = spot_ne
+        self._blind = without_position
+        self._yaw = math.nan
+        self._done = False
+
+    def update(self, nav: NavState) -> TrajectorySetpoint:
+        if self._spot is None:
+            self._spot = nav.position_ned[:2].copy()
+        if math.isnan(self._yaw):
+            self._yaw = nav.yaw
+        self._done = nav.landed
+        descent = self._params.land_speed_mps
+        if self._blind:
+            return TrajectorySetpoint(velocity_ned=_vector(0.0, 0.0, descent), yaw=self._yaw)
+        return TrajectorySetpoint(
+            position_ned=_vector(self._spot[0], self._spot[1], math.nan),
+            velocity_ned=_vector(math.nan, math.nan, descent),
+            yaw=self._yaw,
+        )
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+
+class GoTo:
+    """Fly (or drive) to a point; altitude NaN keeps the current one."""
+
+    def __init__(
+        self,
+        params: NavigatorParams,
+        target_ned: Vector3,
+        acceptance_m: float = math.nan,
+        yaw: float = math.nan,
+        ground: bool = False,
+    ) -> None:
+        self._params = params
+        self._target = np.asarray(target_ned, dtype=np.float64).copy()
+        self._acceptance = params.acceptance_radius_m if math.isnan(acceptance_m) else acceptance_m
+        self._yaw = yaw
+        self._ground = ground
+        self._done = False
+
+    @property
+    def target_ned(self) -> Vector3:
+        return self._target
+
+    def update(self, nav: NavState) -> TrajectorySetpoint:
+        if self._ground:
+            self._target[2] = 0.0
+        elif math.isnan(self._target[2]):
+            self._target[2] = nav.position_ned[2]
+        horizontal = float(np.hypot(*(self._target[:2] - nav.position_ned[:2])))
+        vertical = abs(float(self._target[2] - nav.position_ned[2]))
+        self._done = horizontal <= self._acceptance and (
+            self._ground or vertical <= self._params.altitude_acceptance_m
+        )
+        yaw = self._yaw
+        if math.isnan(yaw) and horizontal > self._acceptance:
+            # Face the way you go, as PX4's MPC_YAW_MODE 0 does.
+            north, east = self._target[:2] - nav.position_ned[:2]
+            yaw = math.atan2(east, north)
+        elif math.isnan(yaw):
+            yaw = nav.yaw
+        return TrajectorySetpoint(position_ned=self._target.copy(), yaw=yaw)
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+
+class Wait:
+    """Hold where the vehicle is for a while."""
+
+    def __init__(self, seconds: float, ground: bool = False) -> None:
+        self._hold = Hold(ground)
+        self._duration_us = round(seconds * 1e6)
+        self._until_us: int | None = None
+        self._done = False
+
+    def update(self, nav: NavState) -> TrajectorySetpoint:
+        if self._until_us is None:
+            self._until_us = nav.time_us + self._duration_us
+        self._done = nav.time_us >= self._until_us
+        return self._hold.update(nav)
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+
+class Sequence:
+    """Tasks one after another; done when the last is."""
+
+    def __init__(self, *tasks: FlightTask) -> None:
+        self._tasks = list(tasks)
+        self._index = 0
+
+    def update(self, nav: NavState) -> TrajectorySetpoint:
+        setpoint = self._tasks[self._index].update(nav)
+        while self._tasks[self._index].done and self._index < len(self._tasks) - 1:
+            self._index += 1
+            setpoint = self._tasks[self._index].update(nav)
+        return setpoint
+
+    @property
+    def done(self) -> bool:
+        return self._index == len(self._tasks) - 1 and self._tasks[-1].done
+
+
+def return_to_launch(
+    params: NavigatorParams, nav: NavState, home_ned: Vector3, ground: bool
+) -> FlightTask:
+    """PX4's RTL: climb to the return altitude if lower, fly home, land (or stop)."""
+    if ground:
+        return Sequence(GoTo(params, home_ned, ground=True), Hold(ground=True))
+    return_z = min(nav.position_ned[2], home_ned[2] - params.return_altitude_m)
+    here = nav.position_ned
+    return Sequence(
+        GoTo(params, _vector(here[0], here[1], return_z)),
+        GoTo(params, _vector(home_ned[0], home_ned[1], return_z)),
+        Land(params, spot_ne=home_ned[:2].copy()),
+    )
