@@ -570,6 +570,9 @@ class Commander:
             setpoint = self._executor.update(nav)
         else:
             setpoint = self._task.update(nav)
+            if self.mode is FlightMode.TAKEOFF and self._task.done:
+                self._enter(FlightMode.HOLD)  # PX4 loiters once the takeoff is done
+                setpoint = self._task.update(nav)
         self._auto_disarm(nav)
         if not self.armed:
             return ActuatorIntent(armed=False, setpoint=TrajectorySetpoint())
