@@ -11,8 +11,8 @@ def test_charge_falls_with_the_integrated_current() -> None:
     power = 10.0 * battery.voltage_v  # ~10 A at the starting voltage
     for _ in range(360):
         battery.drain(1.0, power)  # six minutes
-    # ~10 A for 0.1 h out of 2 Ah: about 5 % used (the current rises as the voltage sags).
-    assert 1 - battery.remaining == pytest.approx(0.05, rel=0.1)
+    # ~10 A for 0.1 h out of 2 Ah: about half used (more as the voltage sags).
+    assert 1 - battery.remaining == pytest.approx(0.5, rel=0.1)
 
 
 def test_voltage_sags_with_charge_and_load() -> None:
