@@ -401,9 +401,7 @@ class Commander:
         return CommandResult.ok()
 
     def offboard_setpoint(self, setpoint: TrajectorySetpoint, time_us: int) -> CommandResult:
-        """Take one setpoint of the offboard stream."""
-        if not setpoint.is_finite_where_set():
-            return CommandResult.refuse("setpoint has infinite values")
+        """Take one setpoint of the offboard stream (validated on construction)."""
         self._offboard = setpoint
         self._offboard_time_us = time_us
         return CommandResult.ok()
@@ -562,7 +560,7 @@ class Commander:
             self._took_off = True
         if not self.armed:
             self._took_off = False
-            return ActuatorIntent(armed=False, setpoint=TrajectorySetpoint())
+            return ActuatorIntent(armed=False, setpoint=None)
         self._check_failsafes(nav)
         if self.mode is FlightMode.OFFBOARD and self._offboard is not None:
             setpoint = self._offboard
@@ -575,6 +573,6 @@ class Commander:
                 setpoint = self._task.update(nav)
         self._auto_disarm(nav)
         if not self.armed:
-            return ActuatorIntent(armed=False, setpoint=TrajectorySetpoint())
+            return ActuatorIntent(armed=False, setpoint=None)
         idle = not self._ground and self.landed and self._is_idle()
         return ActuatorIntent(armed=True, setpoint=setpoint, idle=idle)

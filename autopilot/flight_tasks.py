@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.params import check_params, param
-from autopilot.setpoints import NavState, TrajectorySetpoint
+from autopilot.setpoints import NavState, TrajectorySetpoint, Vec3
 
 Vector3 = NDArray[np.float64]
 
@@ -69,6 +69,10 @@ def _vector(*values: float) -> Vector3:
     return np.array(values, dtype=np.float64)
 
 
+def _vec3(values: Vector3) -> Vec3:
+    return float(values[0]), float(values[1]), float(values[2])
+
+
 class Hold:
     """Hold the position and heading the vehicle had when the task started.
 
@@ -82,10 +86,10 @@ class Hold:
     def update(self, nav: NavState) -> TrajectorySetpoint:
         if self._setpoint is None:
             if self._ground:
-                self._setpoint = TrajectorySetpoint(velocity_ned=np.zeros(3), yaw=nav.yaw)
+                self._setpoint = TrajectorySetpoint(velocity=(0.0, 0.0, 0.0), yaw_rad=nav.yaw)
             else:
                 self._setpoint = TrajectorySetpoint(
-                    position_ned=nav.position_ned.copy(), yaw=nav.yaw
+                    position_ned=_vec3(nav.position_ned), yaw_rad=nav.yaw
                 )
         return self._setpoint
 
@@ -115,9 +119,9 @@ class Takeoff:
         remaining = self._target_z - nav.position_ned[2]
         feed_forward = climb if remaining < -1.0 else math.nan
         return TrajectorySetpoint(
-            position_ned=_vector(self._anchor[0], self._anchor[1], self._target_z),
-            velocity_ned=_vector(math.nan, math.nan, feed_forward),
-            yaw=self._yaw,
+            position_ned=(self._anchor[0], self._anchor[1], self._target_z),
+            velocity=(math.nan, math.nan, feed_forward),
+            yaw_rad=self._yaw,
         )
 
     @property
@@ -152,11 +156,11 @@ class Land:
         self._done = nav.landed
         descent = self._params.land_speed_mps
         if self._blind:
-            return TrajectorySetpoint(velocity_ned=_vector(0.0, 0.0, descent), yaw=self._yaw)
+            return TrajectorySetpoint(velocity=(0.0, 0.0, descent), yaw_rad=self._yaw)
         return TrajectorySetpoint(
-            position_ned=_vector(self._spot[0], self._spot[1], math.nan),
-            velocity_ned=_vector(math.nan, math.nan, descent),
-            yaw=self._yaw,
+            position_ned=(self._spot[0], self._spot[1], math.nan),
+            velocity=(math.nan, math.nan, descent),
+            yaw_rad=self._yaw,
         )
 
     @property
@@ -203,7 +207,7 @@ class GoTo:
             yaw = math.atan2(east, north)
         elif math.isnan(yaw):
             yaw = nav.yaw
-        return TrajectorySetpoint(position_ned=self._target.copy(), yaw=yaw)
+        return TrajectorySetpoint(position_ned=_vec3(self._target), yaw_rad=yaw)
 
     @property
     def done(self) -> bool:

@@ -96,18 +96,18 @@ def test_arming_outside_the_geofence_is_refused() -> None:
 def test_offboard_needs_a_live_setpoint_stream() -> None:
     commander, t = airborne_copter()
     assert commander.set_mode(FlightMode.OFFBOARD).reason == "no offboard setpoint stream"
-    commander.offboard_setpoint(TrajectorySetpoint(velocity_ned=np.zeros(3)), t * MS)
+    commander.offboard_setpoint(TrajectorySetpoint(velocity=(0.0, 0.0, 0.0)), t * MS)
     commander.update(nav(t + 1500, 2.0))  # the one setpoint is now 1.5 s old
     assert not commander.set_mode(FlightMode.OFFBOARD).accepted
-    commander.offboard_setpoint(TrajectorySetpoint(velocity_ned=np.zeros(3)), (t + 1500) * MS)
+    commander.offboard_setpoint(TrajectorySetpoint(velocity=(0.0, 0.0, 0.0)), (t + 1500) * MS)
     assert commander.set_mode(FlightMode.OFFBOARD).accepted
-    bad = TrajectorySetpoint(velocity_ned=np.array([math.inf, 0.0, 0.0]))
-    assert not commander.offboard_setpoint(bad, (t + 1500) * MS).accepted
+    with pytest.raises(ValueError, match="infinite"):
+        TrajectorySetpoint(velocity=(math.inf, 0.0, 0.0))
 
 
 def test_offboard_loss_holds_then_lands_on_time() -> None:
     commander, t = airborne_copter()
-    commander.offboard_setpoint(TrajectorySetpoint(velocity_ned=np.zeros(3)), t * MS)
+    commander.offboard_setpoint(TrajectorySetpoint(velocity=(0.0, 0.0, 0.0)), t * MS)
     assert commander.set_mode(FlightMode.OFFBOARD).accepted
     changes = run(commander, t, t + 8000)
     params = CommanderParams()
@@ -122,12 +122,12 @@ def test_rover_offboard_loss_stops_and_stays_stopped() -> None:
     commander = Commander(VehicleKind.ROVER)
     commander.update(nav(0))
     commander.arm()
-    commander.offboard_setpoint(TrajectorySetpoint(velocity_ned=np.ones(3)), 0)
+    commander.offboard_setpoint(TrajectorySetpoint(velocity=(1.0, 0.0, 0.0)), 0)
     commander.set_mode(FlightMode.OFFBOARD)
     changes = run(commander, 0, 8000)
     assert [mode for _, mode in changes] == [FlightMode.HOLD]
     intent = commander.update(nav(8020))
-    np.testing.assert_array_equal(intent.setpoint.velocity_ned, 0.0)
+    assert intent.setpoint is not None and intent.setpoint.velocity == (0.0, 0.0, 0.0)
 
 
 def test_gps_loss_lands_after_the_position_loss_delay() -> None:
@@ -135,8 +135,8 @@ def test_gps_loss_lands_after_the_position_loss_delay() -> None:
     changes = run(commander, t, t + 3000, position_valid=False)
     assert changes == [(t + 1000, FlightMode.LAND)]
     descent = commander.update(nav(t + 3020, 2.0, position_valid=False)).setpoint
-    assert np.all(np.isnan(descent.position_ned))  # descends blind, without position
-    assert descent.velocity_ned[2] == pytest.approx(0.7)
+    assert descent is not None and descent.position_ned is None  # blind: no position
+    assert descent.velocity == (0.0, 0.0, pytest.approx(0.7))
 
 
 def test_estimator_failure_lands_at_once() -> None:
@@ -179,8 +179,10 @@ def test_takeoff_goes_to_the_takeoff_altitude_then_holds() -> None:
     commander.arm()
     assert commander.takeoff(altitude_m=3.0).accepted
     setpoint = commander.update(nav(20)).setpoint
+    assert setpoint is not None and setpoint.position_ned is not None
     assert setpoint.position_ned[2] == pytest.approx(-3.0)
     assert commander.mode is FlightMode.TAKEOFF
     hold = commander.update(nav(40, 3.0)).setpoint
     assert commander.mode is FlightMode.HOLD  # PX4 loiters once the takeoff altitude is reached
+    assert hold is not None and hold.position_ned is not None
     assert hold.position_ned[2] == pytest.approx(-3.0)
