@@ -568,8 +568,11 @@ class Commander:
             setpoint = self._executor.update(nav)
         else:
             setpoint = self._task.update(nav)
-            if self.mode is FlightMode.TAKEOFF and self._task.done:
-                self._enter(FlightMode.HOLD)  # PX4 loiters once the takeoff is done
+            if isinstance(self._task, Takeoff) and self._task.done:
+                # PX4 loiters once the takeoff is done, at the altitude it climbed to.
+                target = self._task.target_ned
+                self._enter(FlightMode.HOLD)
+                self._task = Hold(self._ground, at_ned=target)
                 setpoint = self._task.update(nav)
         self._auto_disarm(nav)
         if not self.armed:

@@ -74,13 +74,15 @@ def _vec3(values: Vector3) -> Vec3:
 
 
 class Hold:
-    """Hold the position and heading the vehicle had when the task started.
+    """Hold a position (by default where the vehicle was when the task started) and the
+    heading it had then.
 
     A ground vehicle holds by stopping (zero velocity, heading held).
     """
 
-    def __init__(self, ground: bool = False) -> None:
+    def __init__(self, ground: bool = False, at_ned: Vector3 | None = None) -> None:
         self._ground = ground
+        self._at = at_ned
         self._setpoint: TrajectorySetpoint | None = None
 
     def update(self, nav: NavState) -> TrajectorySetpoint:
@@ -88,9 +90,8 @@ class Hold:
             if self._ground:
                 self._setpoint = TrajectorySetpoint(velocity=(0.0, 0.0, 0.0), yaw_rad=nav.yaw)
             else:
-                self._setpoint = TrajectorySetpoint(
-                    position_ned=_vec3(nav.position_ned), yaw_rad=nav.yaw
-                )
+                at = nav.position_ned if self._at is None else self._at
+                self._setpoint = TrajectorySetpoint(position_ned=_vec3(at), yaw_rad=nav.yaw)
         return self._setpoint
 
     @property
@@ -127,6 +128,13 @@ class Takeoff:
     @property
     def done(self) -> bool:
         return self._done
+
+    @property
+    def target_ned(self) -> Vector3 | None:
+        """Where the climb ends, once the task has started."""
+        if self._anchor is None:
+            return None
+        return _vector(self._anchor[0], self._anchor[1], self._target_z)
 
 
 class Land:

@@ -10,10 +10,8 @@ battery drains faster the harder the motors work.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-
-import numpy as np
-from numpy.typing import NDArray
 
 from autopilot.hardware import BatterySample
 from autopilot.params import check_params, param
@@ -65,11 +63,11 @@ class Battery:
         cell = p.empty_cell_v + (p.full_cell_v - p.empty_cell_v) * self.remaining
         return p.cells * cell - self.current_a * p.internal_resistance_ohm
 
-    def rotor_power_w(self, thrusts_n: NDArray[np.float64], air_density: float) -> float:
+    def rotor_power_w(self, thrusts_n: Sequence[float], air_density: float) -> float:
         """Electrical power the rotors draw for their thrusts [W]."""
         p = self.params
-        induced = np.sum(np.maximum(thrusts_n, 0.0) ** 1.5)
-        ideal = float(induced) / math.sqrt(2 * air_density * p.rotor_area_m2)
+        induced = sum(max(thrust, 0.0) ** 1.5 for thrust in thrusts_n)
+        ideal = induced / math.sqrt(2 * air_density * p.rotor_area_m2)
         return ideal / (p.figure_of_merit * p.drive_efficiency)
 
     def drain(self, dt_s: float, power_w: float) -> None:

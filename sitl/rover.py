@@ -127,7 +127,7 @@ class Rover:
             yaw_next = self._yaw
             x = self._x + v * dt * math.cos(self._yaw)
             y = self._y + v * dt * math.sin(self._yaw)
-        if float(self.world.clearance_xy(np.array([x, y]))) < p.body_radius_m:
+        if not self.world.is_clear(x, y, p.body_radius_m):
             self.in_contact = True
             self._wheel_speed[:] = 0.0
             self._accel_forward = -speed_before / dt

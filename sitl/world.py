@@ -162,17 +162,39 @@ class World:
             result = np.minimum(result, _box_sdf_xy(box, points))
         return result
 
+    @cached_property
+    def _clearance_grid(self) -> tuple[NDArray[np.float64], float]:
+        """Clearance at the centres of a grid over the arena, and the cell size [m]."""
+        n = math.ceil(2 * self.half_size / FREE_SPACE_GRID_M)
+        cell = 2 * self.half_size / n
+        axis = np.arange(n, dtype=np.float64) * cell + (cell / 2 - self.half_size)
+        gx, gy = np.meshgrid(axis, axis, indexing="ij")
+        return self.clearance_xy(np.stack([gx, gy], axis=-1)), cell
+
+    def is_clear(self, north: float, east: float, radius: float) -> bool:
+        """Whether a disc of ``radius`` at (north, east) touches nothing [m].
+
+        Called every physics step by the vehicles, so it looks the clearance up on a grid
+        first (off by at most half a cell diagonal) and computes it exactly only near
+        an obstacle.
+        """
+        grid, cell = self._clearance_grid
+        h = self.half_size
+        i, j = int((north + h) / cell), int((east + h) / cell)
+        n = grid.shape[0]
+        if 0 <= i < n and 0 <= j < n and grid[i, j] > radius + cell:
+            return True
+        return float(self.clearance_xy(np.array([north, east]))) >= radius
+
     def free_space_mask(self, clearance: float) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
         """Grid cells whose centres lie at least ``clearance`` from everything.
 
         Returns the boolean mask (rows along x, columns along y) and the cell-centre
         coordinates along one axis [m].
         """
-        n = math.ceil(2 * self.half_size / FREE_SPACE_GRID_M)
-        cell = 2 * self.half_size / n
-        axis = np.arange(n, dtype=np.float64) * cell + (cell / 2 - self.half_size)
-        gx, gy = np.meshgrid(axis, axis, indexing="ij")
-        return self.clearance_xy(np.stack([gx, gy], axis=-1)) >= clearance, axis
+        grid, cell = self._clearance_grid
+        axis = np.arange(grid.shape[0], dtype=np.float64) * cell + (cell / 2 - self.half_size)
+        return grid >= clearance, axis
 
     @cached_property
     def spawn_region(self) -> NDArray[np.float64]:

@@ -168,3 +168,15 @@ def test_spawn_region_is_one_connected_piece() -> None:
     region = world.spawn_region
     assert len(region) > 0
     assert np.all(region[:, 0] < 0.8)
+
+
+@pytest.mark.parametrize("name", world_names())
+def test_is_clear_agrees_with_the_exact_clearance(name: str) -> None:
+    world = load_world(name)
+    rng = np.random.default_rng(5)
+    h = world.half_size
+    points = rng.uniform(-h - 0.2, h + 0.2, size=(5000, 2))
+    for radius in (0.105, 0.3):
+        exact = world.clearance_xy(points) >= radius
+        fast = [world.is_clear(float(x), float(y), radius) for x, y in points]
+        np.testing.assert_array_equal(fast, exact)

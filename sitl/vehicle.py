@@ -1,0 +1,400 @@
+"""A simulated vehicle: the simulator's hardware with the autopilot's firmware on it.
+
+One object composes, for a copter or a rover, the physics (JSBSim multirotor or the
+differential-drive rover), the sensors, the battery and the LIDAR with the autopilot's
+estimator, controllers and commander, all stepped by one sim clock. The MAVLink SITL
+runs one of these behind its sockets; the full-fidelity training environment runs one in
+process. Neither copies the wiring.
+
+Each physics step (500 Hz): the physics advances; every sensor is polled and what it
+delivers goes to the estimator; on every IMU sample (250 Hz) the controllers run on the
+estimate; at 50 Hz the commander decides what the controllers should do.
+
+Collisions: the rover's bumper stops it (the rover model's contact); a copter whose body
+(a 0.3 m radius around its centre, in plan view, as the aerial obstacles are full
+height) touches an obstacle or wall has crashed: its motors stop, it drops, and
+:attr:`SimulatedVehicle.collided` records when.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.commander import Commander, CommanderParams, GeofenceBox
+from autopilot.control.multirotor import MultirotorController
+from autopilot.control.rover import (
+    RoverController,
+    RoverGuidanceParams,
+    RoverSetpoint,
+    rover_guidance,
+)
+from autopilot.estimation.copter_ekf import CopterEkf, CopterEstimate
+from autopilot.estimation.gating import EstimatorFlags, EstimatorStatus
+from autopilot.estimation.rover_ekf import RoverEkf, RoverEstimate
+from autopilot.flight_tasks import NavigatorParams
+from autopilot.geodesy import GeoReference
+from autopilot.hardware import (
+    BatterySample,
+    GpsFixType,
+    GpsSample,
+    ImuSample,
+    LidarScan,
+    MotorCommands,
+    WheelCommands,
+)
+from autopilot.modes import VehicleKind
+from autopilot.params import ParameterRegistry
+from autopilot.rotation import euler_from_quat
+from autopilot.setpoints import ActuatorIntent, NavState
+from sitl.battery import Battery, BatteryParams
+from sitl.clock import SampleSchedule, SimClock
+from sitl.geometry import BulletGeometry, GeometryEngine, NumpyGeometry
+from sitl.lidar import AERIAL_LIDAR, TERRESTRIAL_LIDAR, Lidar
+from sitl.multirotor import Multirotor
+from sitl.rover import Rover
+from sitl.seeding import rng_stream
+from sitl.sensors import (
+    Barometer,
+    BaroParams,
+    Gps,
+    GpsParams,
+    Imu,
+    ImuParams,
+    Magnetometer,
+    MagParams,
+    WheelEncoderParams,
+    WheelEncoders,
+)
+from sitl.state import VehicleState
+from sitl.wind import Wind, WindParams
+from sitl.world import World
+
+PHYSICS_RATE_HZ = 500.0
+COMMANDER_RATE_HZ = 50.0
+IDLE_THROTTLE = 0.15
+"""Motor command while armed on the ground (thrust ∝ u²: 2 % of full thrust)."""
+COPTER_BODY_RADIUS_M = 0.3
+GEOFENCE_MARGIN_M = 0.2
+"""The geofence box lies this far inside the arena walls."""
+
+Vector3 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SensorSuiteParams:
+    """The sensors' error models (defaults: PX4's Gazebo plugins, see ``sitl.sensors``)."""
+
+    imu: ImuParams = field(default_factory=ImuParams)
+    gps: GpsParams = field(default_factory=GpsParams)
+    baro: BaroParams = field(default_factory=BaroParams)
+    mag: MagParams = field(default_factory=MagParams)
+    wheels: WheelEncoderParams = field(default_factory=WheelEncoderParams)
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Everything that makes one simulated vehicle.
+
+    Attributes:
+        kind: copter or rover.
+        world: the arena.
+        seed: the run's seed; every random source draws a named stream from it.
+        start_ned: where it stands at power-on [m]; ``None``: a seeded spawn point.
+        start_yaw: heading at power-on [rad].
+        geo: the geodetic origin of the world's NED frame.
+        wind: the wind (copter only); ``None`` for still air.
+        battery: the pack.
+        sensors: the sensors' error models.
+        params_path: where vehicle parameters persist; ``None`` keeps them in memory.
+        lidar_engine: ``"bullet"`` (pybullet, the full-fidelity default) or ``"numpy"``.
+    """
+
+    kind: VehicleKind
+    world: World
+    seed: int = 0
+    start_ned: tuple[float, float] | None = None
+    start_yaw: float = 0.0
+    geo: GeoReference = field(default_factory=GeoReference)
+    wind: WindParams | None = None
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    sensors: SensorSuiteParams = field(default_factory=SensorSuiteParams)
+    params_path: Path | None = None
+    lidar_engine: str = "bullet"
+
+
+class SimulatedVehicle:
+    """Physics, sensors and autopilot of one vehicle, stepped in lockstep."""
+
+    def __init__(self, config: VehicleConfig) -> None:
+        self.config = config
+        self.kind = config.kind
+        self.clock = SimClock()
+        world = config.world
+        self.geometry: GeometryEngine = (
+            BulletGeometry(world) if config.lidar_engine == "bullet" else NumpyGeometry(world)
+        )
+        self.registry = ParameterRegistry(config.params_path)
+        self.commander = Commander(config.kind)
+        self.commander.params = self.registry.add(self.commander.params, self._set_commander)
+        self.commander.navigator = self.registry.add(self.commander.navigator, self._set_navigator)
+        h = world.half_size - GEOFENCE_MARGIN_M
+        self.commander.geofence = GeofenceBox(-h, h, -h, h)
+        self.battery_params = config.battery
+        self.physics: Multirotor | Rover
+        self.copter_control: MultirotorController | None = None
+        self.rover_control: RoverController | None = None
+        self.rover_guidance = RoverGuidanceParams()
+        if config.kind is VehicleKind.COPTER:
+            wind = None
+            if config.wind is not None:
+                wind = Wind(config.wind, rng=rng_stream(config.seed, "wind"))
+            self.physics = Multirotor(clock=self.clock, geo=config.geo, wind=wind)
+            self.copter_control = MultirotorController()
+            self.copter_control.register_params(self.registry)
+        else:
+            self.physics = Rover(clock=self.clock, world=world, physics_rate_hz=PHYSICS_RATE_HZ)
+            self.rover_control = RoverController()
+            self.rover_control.register_params(self.registry)
+            self.rover_guidance = self.registry.add(self.rover_guidance, self._set_guidance)
+        start = config.start_ned
+        if start is None:
+            spawn, _ = world.sample_start_goal(rng_stream(config.seed, "start"))
+            start = (float(spawn[0]), float(spawn[1]))
+        self._power_on(np.array([start[0], start[1], 0.0]), config.start_yaw, config.seed)
+
+    # The registry installs changed parameter groups through these.
+    def _set_commander(self, params: CommanderParams) -> None:
+        self.commander.params = params
+
+    def _set_navigator(self, params: NavigatorParams) -> None:
+        self.commander.navigator = params
+
+    def _set_guidance(self, params: RoverGuidanceParams) -> None:
+        self.rover_guidance = params
+
+    def _power_on(self, position_ned: Vector3, yaw: float, seed: int) -> None:
+        """Place the vehicle, and give it fresh sensors, battery and estimator."""
+        config, s = self.config, self.config.sensors
+        self.seed = seed
+        self.physics.reset(position_ned, yaw)
+        self.imu = Imu(s.imu, rng_stream(seed, "imu"))
+        self.gps = Gps(s.gps, rng_stream(seed, "gps"), config.geo)
+        self.baro = Barometer(s.baro, rng_stream(seed, "baro"), config.geo)
+        self.mag = Magnetometer(s.mag, rng_stream(seed, "mag"))
+        self.wheels = WheelEncoders(s.wheels, rng_stream(seed, "wheels"))
+        lidar_params = AERIAL_LIDAR if self.kind is VehicleKind.COPTER else TERRESTRIAL_LIDAR
+        self.lidar = Lidar(lidar_params, self.geometry, rng_stream(seed, "lidar"))
+        self.battery = Battery(self.battery_params)
+        self.ekf: CopterEkf | RoverEkf = (
+            CopterEkf(origin=config.geo)
+            if self.kind is VehicleKind.COPTER
+            else RoverEkf(origin=config.geo)
+        )
+        self._commander_schedule = SampleSchedule(COMMANDER_RATE_HZ)
+        self._intent = ActuatorIntent(armed=False, setpoint=None)
+        self._last_imu_us: int | None = None
+        self.last_imu: ImuSample | None = None
+        self.last_gps: GpsSample | None = None
+        self.last_scan: LidarScan | None = None
+        self.last_battery: BatterySample | None = None
+        self.collided_at_us: int | None = None
+        if self.copter_control is not None:
+            self.copter_control.reset()
+        if self.rover_control is not None:
+            self.rover_control.reset()
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self) -> None:
+        """One physics step (2 ms of sim time)."""
+        self.physics.step()
+        truth = self.physics.state()
+        ekf = self.ekf
+        imu = self.imu.poll(truth)
+        if imu is not None:
+            ekf.predict(imu)
+        gps = self.gps.poll(truth)
+        if gps is not None:
+            ekf.fuse_gps(gps)
+            self.last_gps = gps
+        mag = self.mag.poll(truth)
+        if mag is not None:
+            ekf.fuse_mag(mag)
+        if isinstance(ekf, CopterEkf):
+            baro = self.baro.poll(truth)
+            if baro is not None:
+                ekf.fuse_baro(baro)
+        else:
+            left, right = self.physics.wheel_angles_rad  # type: ignore[union-attr]
+            wheels = self.wheels.poll(truth.time_us, left, right)
+            if wheels is not None:
+                ekf.fuse_wheels(wheels)
+        scan = self.lidar.poll(truth)
+        if scan is not None:
+            self.last_scan = scan
+        battery = self.battery.poll(truth.time_us)
+        if battery is not None:
+            self.last_battery = battery
+        self._check_collision(truth)
+        if imu is not None:
+            self._control(imu)
+
+    def run(self, seconds: float) -> None:
+        """Step for ``seconds`` of sim time."""
+        for _ in range(round(seconds * PHYSICS_RATE_HZ)):
+            self.step()
+
+    def _drain_battery(self, dt: float) -> None:
+        power = 0.0
+        if isinstance(self.physics, Multirotor):
+            k_thrust = self.physics.params.thrust_coefficient
+            thrusts = [k_thrust * w * w for w in self.physics.rotor_speeds_rad_s.tolist()]
+            power = self.battery.rotor_power_w(thrusts, self.physics.air_density_kg_m3)
+        self.battery.drain(dt, power)
+
+    def _check_collision(self, truth: VehicleState) -> None:
+        if self.collided_at_us is not None:
+            return
+        if isinstance(self.physics, Rover):
+            hit = self.physics.in_contact
+        else:
+            north, east = float(truth.position_ned[0]), float(truth.position_ned[1])
+            hit = not self.config.world.is_clear(north, east, COPTER_BODY_RADIUS_M)
+        if hit:
+            self.collided_at_us = truth.time_us
+
+    # ------------------------------------------------------------------ autopilot
+
+    def nav_state(self) -> NavState | None:
+        """What the commander sees now; ``None`` before the estimator has a solution."""
+        ekf = self.ekf
+        if not ekf.initialised:
+            return None
+        estimate, status = ekf.estimate(), ekf.status()
+        flags = status.flags
+        attitude_ok = bool(flags & EstimatorFlags.ATTITUDE) and not (
+            flags & EstimatorFlags.ACCEL_ERROR
+        )
+        gps = self.last_gps
+        battery = self.last_battery
+        return NavState(
+            time_us=self.clock.now_us,
+            position_ned=estimate.position_ned,
+            velocity_ned=estimate.velocity_ned,
+            yaw=self._yaw(estimate),
+            estimator_healthy=attitude_ok,
+            position_valid=bool(flags & EstimatorFlags.POS_HORIZ_ABS),
+            gps_fix=gps is not None and gps.fix_type >= GpsFixType.FIX_3D,
+            battery_remaining=battery.remaining if battery is not None else 1.0,
+            landed=self.commander.landed,
+        )
+
+    @staticmethod
+    def _yaw(estimate: CopterEstimate | RoverEstimate) -> float:
+        if isinstance(estimate, RoverEstimate):
+            return estimate.yaw
+        return euler_from_quat(estimate.quaternion)[2]
+
+    def _control(self, imu: ImuSample) -> None:
+        dt = 4e-3 if self._last_imu_us is None else (imu.time_us - self._last_imu_us) * 1e-6
+        self._last_imu_us = imu.time_us
+        self.last_imu = imu
+        self._drain_battery(dt)
+        if self._commander_schedule.due(imu.time_us):
+            nav = self.nav_state()
+            if nav is not None:
+                self._intent = self.commander.update(nav)
+        intent = self._intent
+        if self.collided_at_us is not None and self.kind is VehicleKind.COPTER:
+            intent = ActuatorIntent(armed=False, setpoint=None)  # crashed: motors stopped
+        if isinstance(self.physics, Multirotor):
+            self.physics.set_motor_commands(self._motor_commands(intent, imu, dt))
+        else:
+            self.physics.set_wheel_commands(self._wheel_commands(intent, imu, dt))
+
+    def _motor_commands(self, intent: ActuatorIntent, imu: ImuSample, dt: float) -> MotorCommands:
+        control = self.copter_control
+        assert control is not None and isinstance(self.ekf, CopterEkf)
+        if not intent.armed or intent.setpoint is None:
+            control.reset()
+            return MotorCommands(np.zeros(4))
+        if intent.idle:
+            control.reset()
+            return MotorCommands(np.full(4, IDLE_THROTTLE))
+        estimate = self.ekf.estimate()
+        rates = imu.gyro_frd - estimate.gyro_bias
+        return control.update(
+            dt,
+            estimate.position_ned,
+            estimate.velocity_ned,
+            estimate.quaternion,
+            rates,
+            intent.setpoint,
+            landed=self.commander.landed,
+        )
+
+    def _wheel_commands(self, intent: ActuatorIntent, imu: ImuSample, dt: float) -> WheelCommands:
+        control = self.rover_control
+        assert control is not None and isinstance(self.ekf, RoverEkf)
+        if not intent.armed or intent.setpoint is None or not self.ekf.initialised:
+            control.reset()
+            return WheelCommands(0.0, 0.0)
+        estimate = self.ekf.estimate()
+        target: RoverSetpoint = rover_guidance(
+            intent.setpoint, estimate.position_ned.tolist(), estimate.yaw, self.rover_guidance
+        )
+        yaw_rate = float(imu.gyro_frd[2]) - estimate.gyro_bias_z
+        return control.update(dt, estimate.speed, yaw_rate, estimate.yaw, target)
+
+    # ------------------------------------------------------------------ episodes
+
+    def reset_episode(
+        self, start_ned: Vector3 | None = None, yaw: float = math.nan, seed: int | None = None
+    ) -> None:
+        """Start a new episode without a new process: new pose, new seed, same world.
+
+        The vehicle is disarmed and stands at ``start_ned`` (north, east; ``None``: a spawn
+        point drawn from the new seed) with heading ``yaw`` (NaN: 0); sensors, battery and
+        estimator start afresh as after a power-on, the estimator initialised at the true
+        pose (as if it had aligned there). Parameters and the stored mission are kept;
+        the clock keeps running, so ``time_boot_ms`` never goes back.
+        """
+        seed = self.seed + 1 if seed is None else seed
+        if start_ned is None:
+            spawn, _ = self.config.world.sample_start_goal(rng_stream(seed, "start"))
+            start_ned = spawn
+        if self.commander.armed:
+            self.commander.disarm(force=True)
+        self._power_on(
+            np.array([start_ned[0], start_ned[1], 0.0]), 0.0 if math.isnan(yaw) else yaw, seed
+        )
+        truth = self.physics.state()
+        if isinstance(self.ekf, CopterEkf):
+            self.ekf.initialise(
+                truth.time_us,
+                truth.position_ned.tolist(),
+                truth.velocity_ned.tolist(),
+                truth.quaternion.tolist(),
+            )
+        else:
+            north, east, _ = truth.position_ned
+            self.ekf.initialise(truth.time_us, north, east, euler_from_quat(truth.quaternion)[2])
+
+    # ------------------------------------------------------------------ views
+
+    @property
+    def truth(self) -> VehicleState:
+        return self.physics.state()
+
+    @property
+    def estimator_status(self) -> EstimatorStatus | None:
+        return self.ekf.status() if self.ekf.initialised else None
+
+    @property
+    def collided(self) -> bool:
+        return self.collided_at_us is not None
