@@ -7,13 +7,25 @@ round trips below a millimetre over a few kilometres.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 WGS84_A = 6378137.0  # semi-major axis [m]
 WGS84_E2 = 6.69437999014e-3  # first eccentricity squared
+
+
+@lru_cache(maxsize=64)
+def _radii_of_curvature(lat_deg: float) -> tuple[float, float]:
+    """Meridian radius and parallel radius (normal radius × cos lat) at a latitude [m]."""
+    lat = math.radians(lat_deg)
+    s2 = math.sin(lat) ** 2
+    meridian = WGS84_A * (1 - WGS84_E2) / (1 - WGS84_E2 * s2) ** 1.5
+    normal = WGS84_A / math.sqrt(1 - WGS84_E2 * s2)
+    return meridian, normal * math.cos(lat)
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,11 +44,7 @@ class GeoReference:
     alt_m: float = 488.0
 
     def _radii(self) -> tuple[float, float]:
-        lat = np.radians(self.lat_deg)
-        s2 = np.sin(lat) ** 2
-        meridian = WGS84_A * (1 - WGS84_E2) / (1 - WGS84_E2 * s2) ** 1.5
-        normal = WGS84_A / np.sqrt(1 - WGS84_E2 * s2)
-        return float(meridian), float(normal * np.cos(lat))
+        return _radii_of_curvature(self.lat_deg)
 
     def to_geodetic(self, ned: NDArray[np.float64]) -> tuple[float, float, float]:
         """Latitude [deg], longitude [deg] and altitude AMSL [m] of a local NED point [m]."""

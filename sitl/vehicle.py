@@ -33,8 +33,8 @@ from autopilot.control.rover import (
     RoverSetpoint,
     rover_guidance,
 )
+from autopilot.estimation.common import EstimatorFlags, EstimatorStatus
 from autopilot.estimation.copter_ekf import CopterEkf, CopterEstimate
-from autopilot.estimation.gating import EstimatorFlags, EstimatorStatus
 from autopilot.estimation.rover_ekf import RoverEkf, RoverEstimate
 from autopilot.flight_tasks import NavigatorParams
 from autopilot.geodesy import GeoReference
@@ -326,13 +326,14 @@ class SimulatedVehicle:
         if intent.idle:
             control.reset()
             return MotorCommands(np.full(4, IDLE_THROTTLE))
-        estimate = self.ekf.estimate()
-        rates = imu.gyro_frd - estimate.gyro_bias
+        now = self.ekf.kinematics()
+        gyro, bias = imu.gyro_frd.tolist(), now.gyro_bias
+        rates = (gyro[0] - bias[0], gyro[1] - bias[1], gyro[2] - bias[2])
         return control.update(
             dt,
-            estimate.position_ned,
-            estimate.velocity_ned,
-            estimate.quaternion,
+            now.position_ned,
+            now.velocity_ned,
+            now.quaternion,
             rates,
             intent.setpoint,
             landed=self.commander.landed,
@@ -344,12 +345,14 @@ class SimulatedVehicle:
         if not intent.armed or intent.setpoint is None or not self.ekf.initialised:
             control.reset()
             return WheelCommands(0.0, 0.0)
-        estimate = self.ekf.estimate()
+        now = self.ekf.kinematics()
         target: RoverSetpoint = rover_guidance(
-            intent.setpoint, estimate.position_ned.tolist(), estimate.yaw, self.rover_guidance
+            intent.setpoint, now.position_ned, now.yaw, self.rover_guidance
         )
-        yaw_rate = float(imu.gyro_frd[2]) - estimate.gyro_bias_z
-        return control.update(dt, estimate.speed, yaw_rate, estimate.yaw, target)
+        # A rover's velocity lies along its heading: the projection is its signed speed.
+        speed = now.velocity_ned[0] * math.cos(now.yaw) + now.velocity_ned[1] * math.sin(now.yaw)
+        yaw_rate = float(imu.gyro_frd[2]) - now.gyro_bias[2]
+        return control.update(dt, speed, yaw_rate, now.yaw, target)
 
     # ------------------------------------------------------------------ episodes
 

@@ -45,9 +45,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import partial
 
-import numpy as np
-from numpy.typing import NDArray
-
 from autopilot.constants import STANDARD_GRAVITY_MPS2
 from autopilot.control.mixer import MixerParams, QuadXMixer
 from autopilot.hardware import MotorCommands
@@ -760,10 +757,10 @@ class MultirotorController:
     def update(
         self,
         dt_s: float,
-        position_ned: NDArray[np.float64],
-        velocity_ned: NDArray[np.float64],
-        quaternion: NDArray[np.float64],
-        rates_frd: NDArray[np.float64],
+        position_ned: Sequence[float],
+        velocity_ned: Sequence[float],
+        quaternion: Sequence[float],
+        rates_frd: Sequence[float],
         setpoint: TrajectorySetpoint,
         landed: bool = False,
     ) -> MotorCommands:
@@ -778,8 +775,8 @@ class MultirotorController:
             setpoint: what to track.
             landed: on the ground, from the land detector; the integrators are held.
         """
-        w, x, y, z = quaternion.tolist()
-        q = (w, x, y, z)
+        w, x, y, z = quaternion
+        q = (float(w), float(x), float(y), float(z))
         yaw = _yaw_of(q)
 
         yaw_rate = setpoint.yaw_rate_rad_s
@@ -807,8 +804,8 @@ class MultirotorController:
             outer_dt = self._since_position_s if math.isfinite(self._since_position_s) else dt_s
             self.position.update(
                 outer_dt,
-                position_ned.tolist(),
-                velocity_ned.tolist(),
+                position_ned,
+                velocity_ned,
                 yaw,
                 self._heading_rate,
                 setpoint,
@@ -819,7 +816,7 @@ class MultirotorController:
 
         q_sp = attitude_from_thrust(thrust, yaw_sp)
         rates_sp = self.attitude.update(q, q_sp, yaw_rate)
-        torque = self.rate.update(dt_s, rates_frd.tolist(), rates_sp, landed)
+        torque = self.rate.update(dt_s, rates_frd, rates_sp, landed)
         collective = math.sqrt(thrust[0] ** 2 + thrust[1] ** 2 + thrust[2] ** 2)
         commands = self.mixer.mix(torque, collective)
         self.rate.set_saturation(self.mixer.saturation_positive, self.mixer.saturation_negative)
