@@ -1,20 +1,21 @@
 """State estimation: EKF2-like navigation filters for the multirotor and the rover.
 
 :mod:`~autopilot.estimation.copter_ekf` and :mod:`~autopilot.estimation.rover_ekf` share the
-gating, health and delay machinery of :mod:`~autopilot.estimation.gating`.
+gating, health and delay machinery of :mod:`~autopilot.estimation.common`.
 """
 
+from autopilot.estimation.common import (
+    EkfParams,
+    EstimatorFlags,
+    EstimatorStatus,
+    InnovationRecord,
+    Kinematics,
+)
 from autopilot.estimation.copter_ekf import (
     CopterEkf,
     CopterEkfParams,
     CopterEstimate,
     CopterInnovations,
-)
-from autopilot.estimation.gating import (
-    EkfParams,
-    EstimatorFlags,
-    EstimatorStatus,
-    InnovationRecord,
 )
 from autopilot.estimation.rover_ekf import (
     RoverEkf,
@@ -32,6 +33,7 @@ __all__ = [
     "EstimatorFlags",
     "EstimatorStatus",
     "InnovationRecord",
+    "Kinematics",
     "RoverEkf",
     "RoverEkfParams",
     "RoverEstimate",

@@ -614,6 +614,28 @@ def unhealthy_reason(flags: EstimatorFlags) -> str | None:
 
 
 @dataclass(frozen=True, slots=True)
+class Kinematics:
+    """The motion state at the newest IMU sample, without covariances: what a controller
+    reads every control step (``estimate()`` also carries the covariance forward, which a
+    controller does not need and which costs several times more).
+
+    Attributes:
+        time_us: time of the solution [µs].
+        position_ned: [m]; velocity_ned: [m/s].
+        quaternion: attitude ``[w, x, y, z]``, body FRD -> NED.
+        yaw: heading [rad].
+        gyro_bias: estimated gyro bias, body FRD [rad/s].
+    """
+
+    time_us: int
+    position_ned: tuple[float, float, float]
+    velocity_ned: tuple[float, float, float]
+    quaternion: tuple[float, float, float, float]
+    yaw: float
+    gyro_bias: tuple[float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
 class EstimatorStatus:
     """What MAVLink ESTIMATOR_STATUS reports (PX4 fills it from EKF2 the same way).
 

@@ -15,7 +15,7 @@ Prediction (:meth:`CopterEkf.predict`)
     Every IMU sample. Strapdown integration by the trapezoidal rule: the body rate averaged
     over the interval rotates the attitude, the NED specific force is averaged between the
     interval's ends. The covariance uses the first-order transition and EKF2's discrete noise
-    (see :class:`~autopilot.estimation.gating.EkfParams`).
+    (see :class:`~autopilot.estimation.common.EkfParams`).
 
 Delayed fusion horizon and output predictor
     As EKF2, the filter runs behind real time by the largest sensor delay (EKF2_GPS_DELAY,
@@ -60,14 +60,14 @@ GPS loss, glitches and resets
     next GPS fix resets horizontal position and velocity to it, as EKF2 restarts GPS fusion.
     A source whose measurements have been rejected for ``reset_timeout_s`` (7 s, EKF2's
     reset_timeout_max) while agreeing with one another (see
-    :class:`~autopilot.estimation.gating.AidSource`) resets the states it measures: a steady
+    :class:`~autopilot.estimation.common.AidSource`) resets the states it measures: a steady
     offset means the estimate, not the GPS, has moved. A glitch shorter than that is ridden
     out on velocity aiding, flagged as GPS_GLITCH while rejected. EKF2 also fuses a fake
     position after EKF2_NOAID_TOUT in flight; this filter does not, since it biases dead
     reckoning, and uses constant-position mode only before the first fix.
 
 Failure detection
-    Magnetometer: see :class:`~autopilot.estimation.gating.MagnetometerCheck`; a failed
+    Magnetometer: see :class:`~autopilot.estimation.common.MagnetometerCheck`; a failed
     magnetometer is no longer fused. Accelerometer: as EKF2's bad_acc_vertical, vertical
     velocity and vertical position innovations both failing with the same sign flag
     ACCEL_ERROR for 10 s (EKF2's BADACC_PROBATION), during which the accelerometer process
@@ -92,7 +92,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 
 from autopilot.constants import STANDARD_GRAVITY_MPS2
-from autopilot.estimation.gating import (
+from autopilot.estimation.common import (
     AidSource,
     DelayLine,
     EkfParams,
@@ -100,6 +100,7 @@ from autopilot.estimation.gating import (
     EstimatorStatus,
     GpsMeasurement,
     InnovationRecord,
+    Kinematics,
     MagnetometerCheck,
     UpdateBatch,
     all_finite,
@@ -216,7 +217,7 @@ class CopterEstimate:
         gyro_bias: [rad/s]; accel_bias: [m/s²], body FRD.
         baro_bias: barometer reading minus true height [m].
         position_covariance, velocity_covariance: 3 × 3 NED blocks [m²], [m²/s²].
-        healthy: fit for position control (see :func:`gating.unhealthy_reason`).
+        healthy: fit for position control (see :func:`common.unhealthy_reason`).
         unhealthy_reason: why not, ``None`` when healthy.
     """
 
@@ -654,6 +655,24 @@ class CopterEkf:
             velocity_covariance=P[VEL : VEL + 3, VEL : VEL + 3].copy(),
             healthy=reason is None,
             unhealthy_reason=reason,
+        )
+
+    def kinematics(self) -> Kinematics:
+        """The solution at the newest IMU sample without covariances (see
+        :class:`~autopilot.estimation.common.Kinematics`)."""
+        self._require_initialised()
+        out = self._output
+        state = out.state
+        w, x, y, z = state.quaternion
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        bias = self._gyro_bias
+        return Kinematics(
+            out.time_us,
+            state.position,
+            state.velocity,
+            state.quaternion,
+            yaw,
+            (float(bias[0]), float(bias[1]), float(bias[2])),
         )
 
     def status(self) -> EstimatorStatus:

@@ -12,7 +12,7 @@ Prediction (:meth:`RoverEkf.predict`)
     axis (on level ground the forward specific force is the forward acceleration), both
     bias-corrected and averaged over the interval; position integrates speed along the
     mid-interval heading. Process noise is EKF2's (EKF2_GYR_NOISE, EKF2_ACC_NOISE and the
-    bias densities; see :class:`~autopilot.estimation.gating.EkfParams`).
+    bias densities; see :class:`~autopilot.estimation.common.EkfParams`).
 
 Measurements
     * Wheel odometry: over each encoder interval, forward speed ``r(Δθ_L + Δθ_R)/(2Δt)`` and
@@ -24,7 +24,7 @@ Measurements
       sources; GPS height is not used.
     * Magnetometer: heading ``atan2(−m_y, m_x)`` plus declination (level), gated with
       EKF2_HDG_GATE; failures detected as the copter's
-      (:class:`~autopilot.estimation.gating.MagnetometerCheck`).
+      (:class:`~autopilot.estimation.common.MagnetometerCheck`).
 
 Delay handling
     As the copter filter and EKF2: the filter runs at a fusion horizon EKF2_GPS_DELAY behind
@@ -40,7 +40,7 @@ Aiding, resets and health
     is gated and fused. GPS position flags (POS_HORIZ_ABS) lapse after EKF2_NOAID_TOUT
     without a fused fix. A source rejected for ``reset_timeout_s`` by self-consistent
     measurements resets the states it measures (see
-    :class:`~autopilot.estimation.gating.AidSource`): GPS position resets north/east, GPS
+    :class:`~autopilot.estimation.common.AidSource`): GPS position resets north/east, GPS
     velocity resets speed and, when moving, yaw. Vertical flags are always set: the ground
     fixes the height.
 
@@ -66,7 +66,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 
-from autopilot.estimation.gating import (
+from autopilot.estimation.common import (
     AidSource,
     DelayLine,
     EkfParams,
@@ -74,6 +74,7 @@ from autopilot.estimation.gating import (
     EstimatorStatus,
     GpsMeasurement,
     InnovationRecord,
+    Kinematics,
     MagnetometerCheck,
     UpdateBatch,
     all_finite,
@@ -459,6 +460,22 @@ class RoverEkf:
             velocity_covariance=J @ speed_yaw @ J.T,
             healthy=reason is None,
             unhealthy_reason=reason,
+        )
+
+    def kinematics(self) -> Kinematics:
+        """The solution at the newest IMU sample without covariances (see
+        :class:`~autopilot.estimation.common.Kinematics`); level attitude."""
+        self._require_initialised()
+        motion, time_us = self._now()
+        c, s, v = math.cos(motion.yaw), math.sin(motion.yaw), motion.speed
+        half = motion.yaw / 2
+        return Kinematics(
+            time_us,
+            (motion.north, motion.east, 0.0),
+            (v * c, v * s, 0.0),
+            (math.cos(half), 0.0, 0.0, math.sin(half)),
+            motion.yaw,
+            (0.0, 0.0, float(self._kf.x[GYRO_BIAS])),
         )
 
     def status(self) -> EstimatorStatus:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from autopilot.estimation.copter_ekf import CopterEkf, CopterEkfParams
-from autopilot.estimation.gating import EkfParams, EstimatorFlags, EstimatorStatus
+from autopilot.estimation.common import EkfParams, EstimatorFlags, EstimatorStatus
 from autopilot.estimation.rover_ekf import RoverEkfParams
 from autopilot.geodesy import GeoReference
 from autopilot.hardware import BaroSample, GpsSample, ImuSample, MagSample

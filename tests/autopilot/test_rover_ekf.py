@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from autopilot.estimation.gating import EstimatorFlags, EstimatorStatus
+from autopilot.estimation.common import EstimatorFlags, EstimatorStatus
 from autopilot.estimation.rover_ekf import RoverEkf, RoverEkfParams, RoverEstimate
 from autopilot.geodesy import GeoReference
 from autopilot.hardware import GpsSample, ImuSample, MagSample, WheelEncoderSample
