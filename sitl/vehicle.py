@@ -203,6 +203,7 @@ class SimulatedVehicle:
         self.last_scan: LidarScan | None = None
         self.last_battery: BatterySample | None = None
         self.collided_at_us: int | None = None
+        self.throttle = 0.0
         if self.copter_control is not None:
             self.copter_control.reset()
         if self.rover_control is not None:
@@ -313,9 +314,14 @@ class SimulatedVehicle:
         if self.collided_at_us is not None and self.kind is VehicleKind.COPTER:
             intent = ActuatorIntent(armed=False, setpoint=None)  # crashed: motors stopped
         if isinstance(self.physics, Multirotor):
-            self.physics.set_motor_commands(self._motor_commands(intent, imu, dt))
+            motors = self._motor_commands(intent, imu, dt)
+            self.physics.set_motor_commands(motors)
+            self.throttle = float(motors.throttle.mean())
         else:
-            self.physics.set_wheel_commands(self._wheel_commands(intent, imu, dt))
+            wheels = self._wheel_commands(intent, imu, dt)
+            self.physics.set_wheel_commands(wheels)
+            limit = self.physics.params.max_wheel_speed_rad_s
+            self.throttle = (abs(wheels.left_rad_s) + abs(wheels.right_rad_s)) / (2 * limit)
 
     def _motor_commands(self, intent: ActuatorIntent, imu: ImuSample, dt: float) -> MotorCommands:
         control = self.copter_control
@@ -397,6 +403,9 @@ class SimulatedVehicle:
     @property
     def estimator_status(self) -> EstimatorStatus | None:
         return self.ekf.status() if self.ekf.initialised else None
+
+    throttle: float
+    """The collective actuator command, 0 to 1: mean motor command or wheel-speed fraction."""
 
     @property
     def collided(self) -> bool:

@@ -36,14 +36,19 @@ DEFAULT_RATES_HZ: Mapping[str, float] = {
     "ATTITUDE": 20.0,
     "ATTITUDE_QUATERNION": 20.0,
     "LOCAL_POSITION_NED": 30.0,
-    "ODOMETRY": 30.0,
+    "OBSTACLE_DISTANCE": 5.0,
+    "ESTIMATOR_STATUS": 1.0,
+    "ALTITUDE": 1.0,
+    "SYSTEM_TIME": 1.0,
 }
 """Default rates [Hz], PX4-like.
 
 HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, MISSION_CURRENT (MAVLink: nominally 1 Hz),
 HOME_POSITION, BATTERY_STATUS, GPS_RAW_INT and VFR_HUD at PX4's "normal" (GCS link)
-rates; ATTITUDE, GLOBAL_POSITION_INT, LOCAL_POSITION_NED and ODOMETRY faster, between
-PX4's normal and "onboard" rates, because an offboard controller listens on this link.
+rates; ATTITUDE, GLOBAL_POSITION_INT and LOCAL_POSITION_NED faster, between PX4's normal
+and "onboard" rates, because an offboard controller listens on this link;
+OBSTACLE_DISTANCE at the LIDAR's sweep rate; ESTIMATOR_STATUS, ALTITUDE and SYSTEM_TIME
+at 1 Hz.
 A registered message not listed here is off until SET_MESSAGE_INTERVAL turns it on.
 """
 

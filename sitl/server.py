@@ -1,0 +1,418 @@
+"""`navstack sitl`: one simulated vehicle on the wire, speaking MAVLink 2 like PX4 SITL.
+
+The server owns the sockets and the pacing; the vehicle side of every MAVLink service
+(parameters, missions, commands, telemetry, offboard) lives in ``autopilot.mavlink`` and
+is wired here. Links, per PX4 SITL for instance ``i``:
+
+- ground station: UDP from 127.0.0.1:18570+i to 127.0.0.1:14550;
+- offboard API: UDP from 127.0.0.1:14580+i to 127.0.0.1:14540+i;
+- optionally a TCP server on 127.0.0.1:5760+i (``--master tcp:…`` peers).
+
+A UDP link sends to its default remote until a peer writes to it, then answers the
+address it last heard from (as PX4 does). Every link carries all telemetry.
+
+Pacing: the simulation is stepped in lockstep with the services, its clock held to
+``speedup`` × wall time (``None``: as fast as the machine allows). Between bursts of
+physics steps the server reads every socket, hands each message to the services and
+sends what is due; no step is ever skipped, so a run is as deterministic as its inputs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import select
+import socket
+import struct
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from autopilot.commander import CommandResult
+from autopilot.mavlink import Address, Message, mavlink, statustext
+from autopilot.mavlink.commands import CommandProtocol, EpisodeReset
+from autopilot.mavlink.missions import MissionProtocol
+from autopilot.mavlink.offboard import OffboardReceiver
+from autopilot.mavlink.params import ParamProtocol
+from autopilot.mavlink.signing import LinkSigning
+from autopilot.mavlink.streams import StreamScheduler
+from autopilot.mavlink.telemetry import Telemetry, answer_timesync
+from sitl.vehicle import SimulatedVehicle
+
+STEPS_PER_TICK = 5
+"""Physics steps between two service ticks: 10 ms of sim time."""
+MAX_DATAGRAM = 65_535
+
+
+@dataclass(frozen=True)
+class UdpEndpoint:
+    """One UDP link: the local address the vehicle binds and where it sends by default."""
+
+    name: str
+    local: tuple[str, int]
+    remote: tuple[str, int]
+
+
+def px4_endpoints(instance: int, host: str = "127.0.0.1") -> list[UdpEndpoint]:
+    """PX4 SITL's two UDP links for vehicle ``instance``."""
+    return [
+        UdpEndpoint("ground station", (host, 18570 + instance), (host, 14550)),
+        UdpEndpoint("offboard API", (host, 14580 + instance), (host, 14540 + instance)),
+    ]
+
+
+class Tlog:
+    """A telemetry log: each frame behind its 8-byte big-endian UNIX time in µs, the
+    format pymavlink's ``mavlogdump.py`` and ground stations read."""
+
+    def __init__(self, path: Path) -> None:
+        self._file: BinaryIO = path.open("wb")
+
+    def write(self, frame: bytes) -> None:
+        self._file.write(struct.pack(">Q", int(time.time() * 1e6)) + frame)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class _Link(ABC):
+    """A pymavlink codec on one transport; subclasses say how bytes travel."""
+
+    def __init__(self, name: str, sysid: int, tlog: Tlog | None) -> None:
+        self.name = name
+        self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=1)
+        self.mav.robust_parsing = True
+        self.tlog = tlog
+
+    # pymavlink writes packed frames to its "file"; this object is that file.
+    def write(self, frame: bytes) -> None:
+        if self.tlog is not None:
+            self.tlog.write(frame)
+        self.transmit(frame)
+
+    @abstractmethod
+    def transmit(self, frame: bytes) -> None:
+        """Put one packed frame on the wire."""
+
+    def send(self, message: Message) -> None:
+        self.mav.send(message)
+
+    def parse(self, data: bytes) -> list[Message]:
+        messages = [m for m in self.mav.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+        if self.tlog is not None:
+            for message in messages:
+                self.tlog.write(bytes(message.get_msgbuf()))
+        return messages
+
+
+class UdpLink(_Link):
+    def __init__(self, endpoint: UdpEndpoint, sysid: int, tlog: Tlog | None) -> None:
+        super().__init__(endpoint.name, sysid, tlog)
+        self.endpoint = endpoint
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind(endpoint.local)
+        self.sock.setblocking(False)
+        self.remote = endpoint.remote
+
+    def transmit(self, frame: bytes) -> None:
+        # Nobody listening (ECONNREFUSED on loopback) is normal: UDP is fire and forget.
+        with contextlib.suppress(OSError):
+            self.sock.sendto(frame, self.remote)
+
+    def receive(self) -> list[Message]:
+        messages: list[Message] = []
+        while True:
+            try:
+                data, sender = self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, ConnectionRefusedError):
+                return messages
+            self.remote = sender
+            messages.extend(self.parse(data))
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class TcpLink(_Link):
+    """A TCP server; every connected client gets all traffic."""
+
+    def __init__(self, local: tuple[str, int], sysid: int, tlog: Tlog | None) -> None:
+        super().__init__("TCP", sysid, tlog)
+        self.local = local
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.server.bind(local)
+        self.server.listen(4)
+        self.server.setblocking(False)
+        self.clients: list[socket.socket] = []
+
+    def transmit(self, frame: bytes) -> None:
+        for client in list(self.clients):
+            try:
+                client.sendall(frame)
+            except OSError:
+                self._drop(client)
+
+    def _drop(self, client: socket.socket) -> None:
+        self.clients.remove(client)
+        client.close()
+
+    def receive(self) -> list[Message]:
+        while True:
+            try:
+                client, _ = self.server.accept()
+            except BlockingIOError:
+                break
+            client.setblocking(False)
+            self.clients.append(client)
+        messages: list[Message] = []
+        for client in list(self.clients):
+            try:
+                data = client.recv(MAX_DATAGRAM)
+            except BlockingIOError:
+                continue
+            except OSError:
+                data = b""
+            if not data:
+                self._drop(client)
+                continue
+            messages.extend(self.parse(data))
+        return messages
+
+    def fileno(self) -> int:
+        return self.server.fileno()
+
+    def close(self) -> None:
+        for client in self.clients:
+            client.close()
+        self.server.close()
+
+
+class SitlServer:
+    """A :class:`SimulatedVehicle` behind MAVLink links.
+
+    Args:
+        vehicle: the vehicle to serve.
+        instance: PX4 instance number; the system id is ``instance + 1``.
+        endpoints: the UDP links (default: PX4's for the instance).
+        tcp_port: also serve TCP on this port (``None``: no TCP).
+        speedup: sim seconds per wall second; ``None`` for as fast as possible.
+        signing_key: 32-byte MAVLink 2 signing key; ``None`` leaves links unsigned.
+        tlog: write every frame in and out to this file.
+        ground_truth: stream SIM_STATE (the simulator's truth) for evaluation.
+    """
+
+    def __init__(
+        self,
+        vehicle: SimulatedVehicle,
+        *,
+        instance: int = 0,
+        endpoints: list[UdpEndpoint] | None = None,
+        tcp_port: int | None = None,
+        speedup: float | None = 1.0,
+        signing_key: bytes | None = None,
+        tlog: Path | None = None,
+        ground_truth: bool = False,
+    ) -> None:
+        if speedup is not None and not speedup > 0:
+            raise ValueError(f"speedup must be positive, got {speedup}")
+        self.vehicle = vehicle
+        self.sysid = instance + 1
+        self.speedup = speedup
+        self.address = Address(system=self.sysid)
+        self._tlog = Tlog(tlog) if tlog is not None else None
+        self.links: list[UdpLink | TcpLink] = [
+            UdpLink(e, self.sysid, self._tlog) for e in (endpoints or px4_endpoints(instance))
+        ]
+        if tcp_port is not None:
+            self.links.append(TcpLink(("127.0.0.1", tcp_port), self.sysid, self._tlog))
+        self.signing: list[LinkSigning] = []
+        if signing_key is not None:
+            for link_id, link in enumerate(self.links):
+                signing = LinkSigning(signing_key, link_id=link_id)
+                signing.configure(link.mav)
+                self.signing.append(signing)
+        commander, geo = vehicle.commander, vehicle.config.geo
+        self.streams = StreamScheduler()
+        self.params = ParamProtocol(vehicle.registry, self.address)
+        self.missions = MissionProtocol(commander, geo, time.monotonic, self.address)
+        self.commands = CommandProtocol(
+            commander, self.streams, self.missions, geo, self._reset, self.address
+        )
+        self.offboard = OffboardReceiver(commander, self.address)
+        self.telemetry = Telemetry(vehicle, self.address)
+        for name, factory in self.telemetry.factories().items():
+            self.streams.register(name, factory)
+        if ground_truth:
+            self.streams.register("SIM_STATE", self.telemetry.sim_state)
+        self.streams.register("MISSION_CURRENT", self.missions.mission_current_message)
+        self.received = 0
+        self.refused_setpoints = 0
+        self._collision_reported = False
+
+    # ------------------------------------------------------------------ services
+
+    def _reset(self, request: EpisodeReset) -> CommandResult:
+        north, east, _ = request.start_ned
+        start = None
+        if not (math.isnan(north) or math.isnan(east)):
+            start = self.vehicle.physics.state().position_ned.copy()
+            start[:2] = (north, east)
+            if not self.vehicle.config.world.is_clear(north, east, 0.3):
+                return CommandResult.refuse("start position is not in free space")
+        self.vehicle.reset_episode(start, request.yaw, request.seed)
+        self._collision_reported = False
+        return CommandResult.ok()
+
+    def handle(self, message: Message) -> list[Message]:
+        """Everything the services answer to one received message."""
+        self.received += 1
+        kind = message.get_type()
+        if kind == "TIMESYNC":
+            reply = answer_timesync(message, self.vehicle.clock.now_us)
+            return [] if reply is None else [reply]
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            verdict = self.offboard.handle(message, self.vehicle.clock.now_us)
+            if verdict is not None and not verdict.accepted:
+                self.refused_setpoints += 1
+            return []
+        return (
+            self.params.handle(message)
+            + self.missions.handle(message)
+            + (self.commands.handle(message))
+        )
+
+    def _tick(self) -> None:
+        """Read every link, answer, then send what is due."""
+        outgoing: list[Message] = []
+        for link in self.links:
+            for message in link.receive():
+                answers = self.handle(message)
+                for answer in answers:
+                    link.send(answer)
+        outgoing += self.params.poll() + self.missions.poll() + self.missions.progress()
+        for event in self.vehicle.commander.take_events():
+            outgoing += statustext(int(event.severity), event.text)
+        if self.vehicle.collided and not self._collision_reported:
+            self._collision_reported = True
+            outgoing += statustext(mavlink.MAV_SEVERITY_CRITICAL, "Collision with the world")
+        outgoing += self.streams.poll(self.vehicle.clock.now_us)
+        self._broadcast(outgoing)
+
+    def _broadcast(self, messages: Iterable[Message]) -> None:
+        for message in messages:
+            for link in self.links:
+                link.send(message)
+
+    # ------------------------------------------------------------------ the loop
+
+    def describe(self) -> list[str]:
+        """One line per endpoint, for the console."""
+        lines = []
+        for link in self.links:
+            if isinstance(link, UdpLink):
+                local, remote = link.endpoint.local, link.endpoint.remote
+                lines.append(f"{link.name}: udp {local[0]}:{local[1]} -> {remote[0]}:{remote[1]}")
+            else:
+                lines.append(f"{link.name}: tcp server {link.local[0]}:{link.local[1]}")
+        return lines
+
+    def run(
+        self,
+        duration_s: float | None = None,
+        should_stop: Callable[[], bool] = lambda: False,
+    ) -> None:
+        """Serve until ``duration_s`` of sim time has passed or ``should_stop()``."""
+        vehicle = self.vehicle
+        start_sim = vehicle.clock.now_s
+        start_wall = time.monotonic()
+        sockets: list[Any] = list(self.links)
+        while not should_stop():
+            if duration_s is not None and vehicle.clock.now_s - start_sim >= duration_s:
+                return
+            if self.speedup is None:
+                allowed = math.inf
+            else:
+                allowed = start_sim + (time.monotonic() - start_wall) * self.speedup
+            steps = 0
+            while steps < STEPS_PER_TICK and vehicle.clock.now_s < allowed:
+                vehicle.step()
+                steps += 1
+            self._tick()
+            if steps < STEPS_PER_TICK and self.speedup is not None:
+                ahead_s = (vehicle.clock.now_s - allowed) / self.speedup
+                select.select(sockets, [], [], max(ahead_s, 0.0) + 0.001)
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+        if self._tlog is not None:
+            self._tlog.close()
+
+
+def run_sitl(args: Any) -> int:
+    """The ``navstack sitl`` command: build the vehicle and serve it until stopped."""
+    import signal
+
+    from autopilot.geodesy import GeoReference
+    from autopilot.mavlink.signing import load_key
+    from autopilot.modes import VehicleKind
+    from sitl.vehicle import VehicleConfig
+    from sitl.world import load_world
+
+    kind = VehicleKind(args.vehicle)
+    world_name = args.world or (
+        "aerial-train" if kind is VehicleKind.COPTER else "terrestrial-train"
+    )
+    world = load_world(world_name)
+    if (world.robot == "aerial") != (kind is VehicleKind.COPTER):
+        raise SystemExit(f"navstack sitl: world {world.name} is for the {world.robot} robot")
+    geo = GeoReference(*args.home) if args.home else GeoReference()
+    params = args.params or Path.home() / ".navstack" / f"instance-{args.instance}" / "params.json"
+    vehicle = SimulatedVehicle(
+        VehicleConfig(kind, world, seed=args.seed, start_ned=args.start, geo=geo,
+                      params_path=params)
+    )  # fmt: skip
+    endpoints = px4_endpoints(args.instance, args.host)
+    if args.gcs_port is not None:
+        gcs = endpoints[0]
+        endpoints[0] = UdpEndpoint(gcs.name, gcs.local, (gcs.remote[0], args.gcs_port))
+    if args.offboard_port is not None:
+        api = endpoints[1]
+        endpoints[1] = UdpEndpoint(api.name, api.local, (api.remote[0], args.offboard_port))
+    key = load_key(args.signing_key) if args.signing_key else None
+    server = SitlServer(
+        vehicle,
+        instance=args.instance,
+        endpoints=endpoints,
+        tcp_port=args.tcp_port,
+        speedup=args.speedup,
+        signing_key=key,
+        tlog=args.tlog,
+        ground_truth=args.ground_truth,
+    )
+    stop = False
+
+    def request_stop(*_: object) -> None:
+        nonlocal stop
+        stop = True
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    pace = "max" if args.speedup is None else f"{args.speedup:g}x"
+    print(f"navstack sitl: {kind.value} in {world.name}, sysid {server.sysid}, speed {pace}")
+    for line in server.describe():
+        print(f"  {line}")
+    print(f"  parameters: {params}", flush=True)
+    try:
+        server.run(args.duration, should_stop=lambda: stop)
+    finally:
+        server.close()
+    return 0
