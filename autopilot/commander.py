@@ -106,6 +106,15 @@ class CommanderParams:
         int(FailsafeAction.HOLD), unit="", min=0, max=4,
         doc="Action on a geofence breach (1 warn, 2 hold, 3 RTL, 4 land).", name="GF_ACTION",
     )  # fmt: skip
+    geofence_predict: bool = param(
+        True, unit="", doc="Act on where the vehicle would stop, not only where it is.",
+        name="GF_PREDICT",
+    )  # fmt: skip
+    geofence_brake_decel_mps2: float = param(
+        1.0, unit="m/s^2", min=0.1, max=20.0,
+        doc="Deceleration assumed for the predicted stopping point (with the attitude "
+        "loop's lag, a hold from 1 m/s stops about 0.5 m on).",
+    )  # fmt: skip
     geofence_max_altitude_m: float = param(
         0.0, unit="m", min=0.0, max=10_000.0,
         doc="Highest allowed altitude above home (0: no limit).", name="GF_MAX_VER_DIST",
@@ -169,38 +178,43 @@ class GeofenceBox:
 
 
 class LandDetector:
-    """On the ground or in the air, from the estimate (PX4's land detector, simplified).
+    """On the ground or in the air (PX4's multicopter land detector, simplified).
 
-    Landed: slower than 0.25 m/s vertically and 0.5 m/s horizontally, within 0.3 m of the
-    home height, for 1 s. Airborne again once 0.5 m above home. A rover is always landed.
+    Landed: the thrust has fallen below 30 % of hover thrust while the vertical speed
+    is under 0.25 m/s, for 1 s: on the ground the velocity loop winds the thrust down,
+    in the air it never can. Airborne again once 0.5 m above where it last stood. Height
+    above home is not used: it is only as good as the estimate was when home was set.
+    A rover is always landed.
     """
 
     TRIGGER_S = 1.0
+    LOW_THRUST = 0.3
+    CLIMB_M = 0.5
 
     def __init__(self, ground_vehicle: bool) -> None:
         self._ground = ground_vehicle
         self.landed = True
+        self._ground_z: float | None = None
         self._calm_since_us: int | None = None
 
-    def update(self, nav: NavState, home_z: float) -> bool:
+    def update(self, nav: NavState) -> bool:
         if self._ground:
             return True
-        height = home_z - float(nav.position_ned[2])
+        z = float(nav.position_ned[2])
         if self.landed:
-            self.landed = height < 0.5
+            if self._ground_z is None or nav.thrust_ratio < self.LOW_THRUST:
+                self._ground_z = z  # follow the estimate while standing
+            self.landed = self._ground_z - z < self.CLIMB_M
             self._calm_since_us = None
             return self.landed
-        calm = (
-            abs(nav.velocity_ned[2]) < 0.25
-            and float(np.hypot(*nav.velocity_ned[:2])) < 0.5
-            and height < 0.3
-        )
+        calm = nav.thrust_ratio < self.LOW_THRUST and abs(nav.velocity_ned[2]) < 0.25
         if not calm:
             self._calm_since_us = None
         elif self._calm_since_us is None:
             self._calm_since_us = nav.time_us
         elif nav.time_us - self._calm_since_us >= self.TRIGGER_S * 1e6:
             self.landed = True
+            self._ground_z = z
         return self.landed
 
 
@@ -498,8 +512,14 @@ class Commander:
     def _check_geofence(self, nav: NavState) -> None:
         p = self.params
         assert self.home_ned is not None
-        height = float(self.home_ned[2] - nav.position_ned[2])
-        outside = (self.geofence is not None and not self.geofence.contains(nav.position_ned)) or (
+        position = nav.position_ned.copy()
+        if p.geofence_predict:
+            # PX4's GF_PREDICT: the breach is where the vehicle would come to rest.
+            velocity_xy = nav.velocity_ned[:2]
+            speed = float(np.hypot(*velocity_xy))
+            position[:2] += velocity_xy * speed / (2 * p.geofence_brake_decel_mps2)
+        height = float(self.home_ned[2] - position[2])
+        outside = (self.geofence is not None and not self.geofence.contains(position)) or (
             p.geofence_max_altitude_m > 0 and height > p.geofence_max_altitude_m
         )
         if outside and not self._fence_breached:
@@ -551,11 +571,8 @@ class Commander:
     def update(self, nav: NavState) -> ActuatorIntent:
         """One commander step: failsafes, the active task, the intent for the controllers."""
         self._nav = nav
-        home_z = (
-            float(self.home_ned[2]) if self.home_ned is not None else float(nav.position_ned[2])
-        )
         was_landed = self.landed
-        landed = self._land_detector.update(nav, home_z)
+        landed = self._land_detector.update(nav)
         if self.armed and was_landed and not landed:
             self._took_off = True
         if not self.armed:

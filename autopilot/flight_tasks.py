@@ -43,6 +43,16 @@ class NavigatorParams:
         0.2, unit="m", min=0.05, max=10.0, doc="Altitude acceptance of takeoff and waypoints.",
         name="NAV_MC_ALT_RAD",
     )  # fmt: skip
+    cruise_speed_mps: float = param(
+        1.0, unit="m/s", min=0.1, max=20.0,
+        doc="Speed of automatic flight between points (PX4's default is 5 m/s, for fields; "
+        "ours suits a 10 m arena).", name="MPC_XY_CRUISE",
+    )  # fmt: skip
+    acceleration_mps2: float = param(
+        1.0, unit="m/s^2", min=0.1, max=15.0,
+        doc="Acceleration of automatic flight when it slows down at a point.",
+        name="MPC_ACC_HOR",
+    )  # fmt: skip
     return_altitude_m: float = param(
         3.0, unit="m", min=0.5, max=100.0, doc="RTL: climb at least to this above home.",
         name="RTL_RETURN_ALT",
@@ -177,7 +187,14 @@ class Land:
 
 
 class GoTo:
-    """Fly (or drive) to a point; altitude NaN keeps the current one."""
+    """Fly (or drive) to a point in a straight line; altitude NaN keeps the current one.
+
+    A copter follows a point that moves from where the task started towards the target
+    at MPC_XY_CRUISE, slowing so as to stop at the target with MPC_ACC_HOR, with that
+    velocity as feed-forward: it flies the line at cruise speed and arrives without
+    overshoot, instead of at whatever speed the position loop's limit allows. A ground
+    vehicle is given the target itself: the rover's guidance sets its own speed.
+    """
 
     def __init__(
         self,
@@ -192,6 +209,9 @@ class GoTo:
         self._acceptance = params.acceptance_radius_m if math.isnan(acceptance_m) else acceptance_m
         self._yaw = yaw
         self._ground = ground
+        self._start: Vector3 | None = None
+        self._last_us = 0
+        self._travelled = 0.0
         self._done = False
 
     @property
@@ -203,6 +223,8 @@ class GoTo:
             self._target[2] = 0.0
         elif math.isnan(self._target[2]):
             self._target[2] = nav.position_ned[2]
+        if self._start is None:
+            self._start, self._last_us = nav.position_ned.copy(), nav.time_us
         horizontal = float(np.hypot(*(self._target[:2] - nav.position_ned[:2])))
         vertical = abs(float(self._target[2] - nav.position_ned[2]))
         self._done = horizontal <= self._acceptance and (
@@ -215,7 +237,23 @@ class GoTo:
             yaw = math.atan2(east, north)
         elif math.isnan(yaw):
             yaw = nav.yaw
-        return TrajectorySetpoint(position_ned=_vec3(self._target), yaw_rad=yaw)
+        if self._ground:
+            return TrajectorySetpoint(position_ned=_vec3(self._target), yaw_rad=yaw)
+        line = self._target - self._start
+        length = float(np.linalg.norm(line))
+        remaining = length - self._travelled
+        if remaining <= 0.0:
+            return TrajectorySetpoint(position_ned=_vec3(self._target), yaw_rad=yaw)
+        p = self._params
+        speed = min(p.cruise_speed_mps, math.sqrt(2 * p.acceleration_mps2 * remaining))
+        self._travelled = min(
+            length, self._travelled + speed * (nav.time_us - self._last_us) * 1e-6
+        )
+        self._last_us = nav.time_us
+        direction = line / length
+        carrot = self._start + direction * self._travelled
+        velocity = direction * speed
+        return TrajectorySetpoint(position_ned=_vec3(carrot), velocity=_vec3(velocity), yaw_rad=yaw)
 
     @property
     def done(self) -> bool:

@@ -109,6 +109,8 @@ class NavState:
         gps_fix: the receiver has a 3D fix.
         battery_remaining: state of charge, 1 full to 0 empty.
         landed: the land detector says the vehicle is on the ground.
+        thrust_ratio: the controllers' collective thrust relative to hover thrust
+            (1 hovers, 0 motors idle), which the land detector watches.
     """
 
     time_us: int
@@ -120,3 +122,4 @@ class NavState:
     gps_fix: bool
     battery_remaining: float
     landed: bool
+    thrust_ratio: float = 1.0

@@ -218,6 +218,17 @@ class Imu:
         self._draw = np.empty((4, 3))
         self._accel_bias = params.accel_turn_on_bias_sigma * rng.standard_normal(3)
         self._gyro_bias = params.gyro_turn_on_bias_sigma * rng.standard_normal(3)
+        self._accel_faults: _Faults[Vector3] = _Faults()
+
+    def inject_accel_offset(
+        self, start_us: int, duration_us: int | None, offset_frd: tuple[float, float, float]
+    ) -> None:
+        """Add ``offset_frd`` [m/s²] to the accelerometer in the window (``None``: for
+        good): a failing or clipping accelerometer, as EKF2's accel-error check sees it."""
+        offset = np.array(offset_frd, dtype=np.float64)
+        if offset.shape != (3,):
+            raise ValueError(f"accel offset must be a 3-vector, got shape {offset.shape}")
+        self._accel_faults.inject(FaultWindow(start_us, duration_us), offset)
 
     @property
     def accel_bias(self) -> Vector3:
@@ -239,6 +250,9 @@ class Imu:
         self._gyro_bias += draw[3]
         accel = state.specific_force_frd + self._accel_bias
         accel += draw[0]
+        fault = self._accel_faults.active(state.time_us)
+        if fault is not None:
+            accel += fault
         gyro = state.angular_velocity_frd + self._gyro_bias
         gyro += draw[1]
         return ImuSample(time_us=state.time_us, accel_frd=accel, gyro_frd=gyro)

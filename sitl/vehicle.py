@@ -79,8 +79,6 @@ COMMANDER_RATE_HZ = 50.0
 IDLE_THROTTLE = 0.15
 """Motor command while armed on the ground (thrust ∝ u²: 2 % of full thrust)."""
 COPTER_BODY_RADIUS_M = 0.3
-GEOFENCE_MARGIN_M = 0.2
-"""The geofence box lies this far inside the arena walls."""
 
 Vector3 = NDArray[np.float64]
 
@@ -142,7 +140,9 @@ class SimulatedVehicle:
         self.commander = Commander(config.kind)
         self.commander.params = self.registry.add(self.commander.params, self._set_commander)
         self.commander.navigator = self.registry.add(self.commander.navigator, self._set_navigator)
-        h = world.half_size - GEOFENCE_MARGIN_M
+        # The fence runs through the outermost spawn points: a vehicle can always arm at a
+        # spawn point, and beyond the fence there is the whole spawn clearance to brake in.
+        h = world.half_size - world.spawn.clearance
         self.commander.geofence = GeofenceBox(-h, h, -h, h)
         self.battery_params = config.battery
         self.physics: Multirotor | Rover
@@ -293,7 +293,16 @@ class SimulatedVehicle:
             gps_fix=gps is not None and gps.fix_type >= GpsFixType.FIX_3D,
             battery_remaining=battery.remaining if battery is not None else 1.0,
             landed=self.commander.landed,
+            thrust_ratio=self._thrust_ratio(),
         )
+
+    def _thrust_ratio(self) -> float:
+        """Collective thrust over hover thrust, for the land detector (0 while idle)."""
+        control = self.copter_control
+        if control is None or not self._intent.armed or self._intent.idle:
+            return 0.0
+        thrust = math.sqrt(sum(t * t for t in control.position.thrust_setpoint_ned))
+        return thrust / control.position.params.hover_thrust
 
     @staticmethod
     def _yaw(estimate: CopterEstimate | RoverEstimate) -> float:

@@ -166,7 +166,7 @@ def test_disarm_in_the_air_needs_force_and_landing_disarms() -> None:
     commander.set_mode(FlightMode.LAND)
     assert commander.landed_state is LandedState.LANDING
     for ms in range(t, t + 6000, 20):
-        commander.update(nav(ms, 0.05))
+        commander.update(nav(ms, 0.05, thrust_ratio=0.1))  # on the ground, thrust wound down
     assert commander.landed and not commander.armed
     texts = [e.text for e in commander.take_events()]
     assert "Disarmed after landing" in texts

@@ -560,3 +560,23 @@ def test_same_seed_same_samples_different_seed_different_noise() -> None:
 def test_out_of_range_parameters_raise(make: Any) -> None:
     with pytest.raises(ParamError):
         make()
+
+
+def test_accelerometer_fault_offsets_samples_inside_its_window_only() -> None:
+    params = ImuParams(
+        accel_noise_density=0.0,
+        gyro_noise_density=0.0,
+        accel_bias_random_walk=0.0,
+        gyro_bias_random_walk=0.0,
+    )
+    imu = Imu(params, np.random.default_rng(0))
+    imu.inject_accel_offset(1_000_000, 500_000, (0.0, 0.0, 3.0))
+    readings = {}
+    for t in range(0, 2_000_000, 4000):
+        sample = imu.poll(make_state(t))
+        assert sample is not None
+        readings[t] = sample.accel_frd[2]
+    assert readings[996_000] == pytest.approx(-9.80665, abs=0.01)
+    assert readings[1_000_000] == pytest.approx(-9.80665 + 3.0, abs=0.01)
+    assert readings[1_496_000] == pytest.approx(-9.80665 + 3.0, abs=0.01)
+    assert readings[1_500_000] == pytest.approx(-9.80665, abs=0.01)
