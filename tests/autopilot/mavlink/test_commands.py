@@ -257,12 +257,15 @@ def test_reposition_as_command_int_and_long(flying: Vehicle) -> None:
         command, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, (-1, change_mode, 0, NAN), x, y, 6.0
     )
     assert result(replies) == ACCEPTED and flying.commander.mode is FlightMode.HOLD
-    setpoint = flying.commander.update(nav(1100, (0.0, 0.0, -2.0))).setpoint
+    # The go-to flies a line at cruise speed; a minute on, its setpoint is the target.
+    flying.commander.update(nav(1100, (0.0, 0.0, -2.0)))
+    setpoint = flying.commander.update(nav(61_100, (0.0, 0.0, -2.0))).setpoint
     assert setpoint is not None and setpoint.position_ned is not None
     np.testing.assert_allclose(setpoint.position_ned, [8.0, -3.0, -6.0], atol=0.01)
     amsl = flying.long(command, NAN, NAN, NAN, 0.5, lat, lon, GEO.alt_m + 3.0)
     assert result(amsl) == ACCEPTED
-    setpoint = flying.commander.update(nav(1200, (0.0, 0.0, -2.0))).setpoint
+    flying.commander.update(nav(61_200, (0.0, 0.0, -2.0)))
+    setpoint = flying.commander.update(nav(121_200, (0.0, 0.0, -2.0))).setpoint
     assert setpoint is not None and setpoint.position_ned is not None
     assert setpoint.yaw_rad == pytest.approx(0.5)
     # COMMAND_LONG carries latitude and longitude as float32: about 0.5 m of resolution.
