@@ -12,26 +12,37 @@ State and errors
     EKF2 estimates that offset in a side filter with process noise ``baro_bias_nsd``.
 
 Prediction (:meth:`CopterEkf.predict`)
-    Every IMU sample. Strapdown integration by the trapezoidal rule: the body rate averaged
-    over the interval rotates the attitude, the NED specific force is averaged between the
-    interval's ends. The covariance uses the first-order transition and EKF2's discrete noise
-    (see :class:`~autopilot.estimation.common.EkfParams`).
+    As EKF2, the filter does not predict at the IMU rate. Each IMU sample is integrated onto
+    the output state (strapdown, trapezoidal rule: the body rate averaged over the sample
+    interval rotates the attitude, the NED specific force is averaged between its ends), and
+    the samples are down-sampled on arrival into intervals of EKF2_PREDICT_US (a whole number
+    of IMU samples, rounded as EKF2's ``ImuDownSampler`` does: three at 250 Hz and 10 ms,
+    so 83 predictions a second): the rotation over the interval and the velocity and
+    position changes due to specific force, in the body frame at its start, accumulated from
+    the same strapdown. The horizon applies one interval per prediction (nominal state and
+    covariance, filterpy's ``predict``), correcting it for any bias change since the samples
+    arrived; with constant biases that is exactly the IMU-rate integration. The covariance
+    uses the first-order transition over the interval (with the second-order position
+    couplings) and EKF2's discrete noise summed over its samples (see
+    :class:`~autopilot.estimation.common.EkfParams`).
 
 Delayed fusion horizon and output predictor
     As EKF2, the filter runs behind real time by the largest sensor delay (EKF2_GPS_DELAY,
-    0.11 s): IMU samples and measurements wait in buffers, and each measurement is fused when
-    the horizon reaches the time it describes (arrival − delay), against the state at that
-    time, so a 0.11 s old GPS solution is compared with where the vehicle was 0.11 s ago.
-    A measurement between two IMU samples is fused at the later one, its prediction carried
-    back over the gap (at most one IMU period) by the velocity. An output predictor integrates
-    each new IMU sample onto the newest output state and keeps the states over the window;
-    whenever the horizon fuses, the difference between the horizon state and the output state
-    at the same instant is added to every state in the window (velocity error also advancing
-    the positions after it, attitude error rotating every attitude), so the output equals the
-    horizon propagated to now. This is EKF2's output predictor with the full correction at
-    once instead of EKF2_TAU_VEL/POS smoothing, so the covariance describes the output.
-    :meth:`CopterEkf.estimate` reports the output state with the horizon covariance propagated
-    over the window by one first-order step.
+    0.11 s): down-sampled IMU intervals and measurements wait in buffers, and each
+    measurement is fused when the horizon reaches the time it describes (arrival − delay),
+    against the state at that time, so a 0.11 s old GPS solution is compared with where the
+    vehicle was 0.11 s ago. It is fused at the first prediction at or after its time, its
+    prediction carried back over the gap (under one EKF2_PREDICT_US): position and height by
+    the velocity, velocity by the acceleration, the magnetometer's expected field by the body
+    rate (EKF2 fuses at the down-sampled sample without carrying back). An output predictor
+    integrates each new IMU sample onto the newest output state and keeps the states over
+    the window; whenever the horizon fuses, the difference between the horizon state and the
+    output state at the same instant is added to every state in the window (velocity error
+    also advancing the positions after it, attitude error rotating every attitude), so the
+    output equals the horizon propagated to now. This is EKF2's output predictor with the
+    full correction at once instead of EKF2_TAU_VEL/POS smoothing, so the covariance
+    describes the output. :meth:`CopterEkf.estimate` reports the output state with the
+    horizon covariance propagated over the window by one first-order step.
 
 Measurements
     GPS position and velocity: horizontal position, height and 3D velocity are gated as three
@@ -39,7 +50,12 @@ Measurements
     under the receiver's eph, epv and speed accuracy. Barometer: height plus offset
     (EKF2_BARO_NOISE, EKF2_BARO_GATE). Magnetometer: the 3-axis field against the earth field
     from the declination, inclination and strength parameters (EKF2_MAG_NOISE,
-    EKF2_MAG_GATE); no body-field (hard-iron) states.
+    EKF2_MAG_GATE); no body-field (hard-iron) states. Gated per body axis; fused as its NED
+    innovation's two components across the earth field, the same information as the three
+    body axes for isotropic noise (the component along the field carries none).
+    Everything accepted at one prediction is fused as EKF2 fuses, one scalar row after
+    another with its own gain (:class:`~autopilot.estimation.common.UpdateBatch`: Joseph
+    form on the filterpy filter's ``x`` and ``P``, no matrix inverse).
 
 Initialisation
     Automatic, with the vehicle at rest: IMU samples are averaged for ``align_time_s``
@@ -99,12 +115,13 @@ from autopilot.estimation.common import (
     EstimatorFlags,
     EstimatorStatus,
     GpsMeasurement,
+    ImuDownSampler,
     InnovationRecord,
     Kinematics,
     MagnetometerCheck,
     UpdateBatch,
     all_finite,
-    innovation_variances,
+    innovation_variance,
     magnetic_heading,
     reset_states,
     to_us,
@@ -121,12 +138,26 @@ Matrix = NDArray[np.float64]
 # Error-state layout.
 POS, VEL, ATT, GYRO_BIAS, ACCEL_BIAS, BARO_BIAS = 0, 3, 6, 9, 12, 15
 N_STATES = 16
+_ATT_INDICES = (ATT, ATT + 1, ATT + 2)
+_VEL_INDICES = (VEL, VEL + 1, VEL + 2)
+_BARO_INDICES = (POS + 2, VEL + 2, BARO_BIAS)
 
 _G = STANDARD_GRAVITY_MPS2
 _BADACC_PROBATION_US = 10_000_000  # EKF2 BADACC_PROBATION
 _BADACC_ACCEL_NOISE = 4.9  # EKF2 BADACC_BIAS_PNOISE [m/s²]
 _FAKE_POS_INTERVAL_US = 200_000  # EKF2 fuses its fake position at 5 Hz
 _ALIGN_ACCEL_TOLERANCE = 0.1  # levelling restarts if |f| is off g by more than 10 %
+
+_ATTITUDE = EstimatorFlags.ATTITUDE.value
+_HORIZONTAL_RELATIVE = (
+    EstimatorFlags.VELOCITY_HORIZ | EstimatorFlags.POS_HORIZ_REL | EstimatorFlags.PRED_POS_HORIZ_REL
+).value
+_HORIZONTAL_ABSOLUTE = (EstimatorFlags.POS_HORIZ_ABS | EstimatorFlags.PRED_POS_HORIZ_ABS).value
+_VELOCITY_VERT = EstimatorFlags.VELOCITY_VERT.value
+_POS_VERT_ABS = EstimatorFlags.POS_VERT_ABS.value
+_CONST_POS_MODE = EstimatorFlags.CONST_POS_MODE.value
+_GPS_GLITCH = EstimatorFlags.GPS_GLITCH.value
+_ACCEL_ERROR = EstimatorFlags.ACCEL_ERROR.value
 
 
 @dataclass(frozen=True)
@@ -325,39 +356,13 @@ class _Strapdown:
     rate: Vec3 | None = None
     accel_ned: Vec3 | None = None
 
-    def step(self, rate: Vec3, force: Vec3, dt: float) -> Dcm:
-        """Integrate one IMU interval with the bias-corrected rate [rad/s] and specific force
-        [m/s²] at its end; returns the new body -> NED rotation."""
-        r0 = self.rate or rate
-        q = _quat_mul(
-            self.quaternion,
-            _quat_exp(
-                0.5 * (r0[0] + rate[0]) * dt,
-                0.5 * (r0[1] + rate[1]) * dt,
-                0.5 * (r0[2] + rate[2]) * dt,
-            ),
-        )
-        q = _normalised(q)
-        r = _dcm(q)
-        a1 = _rotate(r, force)
-        a0 = self.accel_ned or a1
-        v0, p0 = self.velocity, self.position
-        v1 = (
-            v0[0] + 0.5 * (a0[0] + a1[0]) * dt,
-            v0[1] + 0.5 * (a0[1] + a1[1]) * dt,
-            v0[2] + (0.5 * (a0[2] + a1[2]) + _G) * dt,
-        )
-        self.position = (
-            p0[0] + 0.5 * (v0[0] + v1[0]) * dt,
-            p0[1] + 0.5 * (v0[1] + v1[1]) * dt,
-            p0[2] + 0.5 * (v0[2] + v1[2]) * dt,
-        )
-        self.velocity = v1
-        self.quaternion = q
-        self.rate = rate
-        self.accel_ned = a1
-        return r
 
+# A down-sampled IMU interval (EKF2's down-sampled IMU sample), as the horizon takes it:
+# end time [µs], span [s], IMU samples, the rotation over it (start body frame -> end body
+# frame), the velocity and position changes due to specific force in the start body frame,
+# the mean gyro and accelerometer biases they were corrected with, and the last corrected
+# rate and specific force (body frame).
+_Interval = tuple[int, float, int, Quat, Vec3, Vec3, Vec3, Vec3, Vec3, Vec3]
 
 # One output record: time since the predictor's start [s], position, velocity, attitude as
 # integrated, and the accumulated corrections (A, B, Q) when it was written.
@@ -365,20 +370,53 @@ _Record = tuple[float, Vec3, Vec3, Quat, Vec3, Vec3, Quat]
 
 
 class _OutputPredictor:
-    """EKF2's output predictor: the horizon's solution carried forward to the newest IMU sample.
+    """EKF2's output predictor: the horizon's solution carried forward to the newest IMU
+    sample, and EKF2's IMU down-sampler feeding the horizon.
 
-    Each IMU sample is integrated onto the newest output state, and a record of it is kept for
-    the window back to the horizon. When the horizon fuses, the difference between its state
-    and the record at the same instant is applied to everything after that instant: position
-    and velocity errors add (a velocity error also moving each later position by its lead on
-    the horizon), the attitude error rotates every later attitude. Records are not rewritten:
+    Each IMU sample is integrated onto the newest output state (strapdown, trapezoidal
+    rule: the bias-corrected rate averaged over the interval rotates the attitude, the NED
+    specific force is averaged between the interval's ends); the states at the horizon's
+    future times (the ends of down-sampled intervals) are recorded for the window back to the
+    horizon. When the horizon fuses, the difference between its state and the record at the
+    same instant is applied to everything after that instant: position and velocity errors
+    add (a velocity error also moving each later position by its lead on the horizon), the
+    attitude error rotates every later attitude. Records are not rewritten:
     corrections accumulate as A = Σ(δp − t·δv), B = Σ δv and Q = Π δq, and a record is brought
     up to date when read, so a correction costs the same whatever the window's length.
+
+    Down-sampling (as EKF2, on arrival): the samples are grouped into intervals of
+    EKF2_PREDICT_US (:class:`~autopilot.estimation.common.ImuDownSampler`); over each, the
+    velocity and position changes due to specific force are summed in NED as the strapdown
+    integrates them, and at its end expressed in the body frame at its start, with the
+    rotation over it: what one prediction of the horizon applies. An attitude correction
+    rotates the open interval's sums and start frame with the attitude, and a position or
+    velocity correction does not enter them, so an interval carries only IMU data (corrected
+    with the biases of the time; the horizon re-corrects for its own). With constant biases
+    one application moves the horizon exactly as the IMU-rate steps would.
     """
 
-    __slots__ = ("_a", "_b", "_epoch_us", "_q", "_window", "state", "time_us")
+    __slots__ = (
+        "_a",
+        "_b",
+        "_bias_a",
+        "_bias_g",
+        "_bias_mark_us",
+        "_bias_sum_a",
+        "_bias_sum_g",
+        "_clock",
+        "_epoch_us",
+        "_q",
+        "_q_start",
+        "_sp",
+        "_sv",
+        "_window",
+        "state",
+        "time_us",
+    )
 
-    def __init__(self, time_us: int, state: _Strapdown) -> None:
+    def __init__(
+        self, time_us: int, state: _Strapdown, gyro_bias: Vec3, predict_interval_s: float
+    ) -> None:
         self.state = state
         self.time_us = time_us
         self._epoch_us = time_us
@@ -386,21 +424,137 @@ class _OutputPredictor:
         self._b: Vec3 = (0.0, 0.0, 0.0)
         self._q: Quat = (1.0, 0.0, 0.0, 0.0)
         self._window: deque[_Record] = deque()
-        self._record()
+        self._window.append(
+            (0.0, state.position, state.velocity, state.quaternion, self._a, self._b, self._q)
+        )
+        self._clock = ImuDownSampler(predict_interval_s)
+        self._q_start = state.quaternion
+        self._sv: Vec3 = (0.0, 0.0, 0.0)
+        self._sp: Vec3 = (0.0, 0.0, 0.0)
+        self._bias_g = gyro_bias
+        self._bias_a: Vec3 = (0.0, 0.0, 0.0)
+        self._bias_sum_g: Vec3 = (0.0, 0.0, 0.0)
+        self._bias_sum_a: Vec3 = (0.0, 0.0, 0.0)
+        self._bias_mark_us = time_us
 
-    def _record(self) -> None:
+    def step(self, time_us: int, rate: Vec3, force: Vec3, dt: float) -> _Interval | None:
+        """Integrate one bias-corrected IMU sample onto the newest state; returns the
+        down-sampled interval it completes, if it does. (The quaternion kernel is inlined:
+        this runs for every IMU sample.)"""
         s = self.state
-        t = (self.time_us - self._epoch_us) * 1e-6
-        self._window.append((t, s.position, s.velocity, s.quaternion, self._a, self._b, self._q))
-
-    def step(self, time_us: int, rate: Vec3, force: Vec3, dt: float) -> None:
-        """Integrate one bias-corrected IMU sample onto the newest state."""
-        self.state.step(rate, force, dt)
+        rx, ry, rz = rate
+        r0 = s.rate or rate
+        ax = 0.5 * (r0[0] + rx) * dt
+        ay = 0.5 * (r0[1] + ry) * dt
+        az = 0.5 * (r0[2] + rz) * dt
+        angle2 = ax * ax + ay * ay + az * az
+        if angle2 < 1e-12:
+            c, sn = 1.0 - angle2 / 8.0, 0.5 - angle2 / 48.0
+        else:
+            angle = math.sqrt(angle2)
+            c, sn = math.cos(0.5 * angle), math.sin(0.5 * angle) / angle
+        bx, by, bz = sn * ax, sn * ay, sn * az
+        w0, x0, y0, z0 = s.quaternion
+        w = w0 * c - x0 * bx - y0 * by - z0 * bz
+        x = w0 * bx + x0 * c + y0 * bz - z0 * by
+        y = w0 * by - x0 * bz + y0 * c + z0 * bx
+        z = w0 * bz + x0 * by - y0 * bx + z0 * c
+        n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w * n, x * n, y * n, z * n
+        q = (w, x, y, z)
+        fx, fy, fz = force
+        xx, yy, zz = x * x, y * y, z * z
+        xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+        a1 = (
+            (1 - 2 * (yy + zz)) * fx + 2 * (xy - wz) * fy + 2 * (xz + wy) * fz,
+            2 * (xy + wz) * fx + (1 - 2 * (xx + zz)) * fy + 2 * (yz - wx) * fz,
+            2 * (xz - wy) * fx + 2 * (yz + wx) * fy + (1 - 2 * (xx + yy)) * fz,
+        )
+        a0 = s.accel_ned or a1
+        # Velocity change due to specific force, trapezoidal; gravity added separately.
+        hdt = 0.5 * dt
+        dvx, dvy, dvz = (a0[0] + a1[0]) * hdt, (a0[1] + a1[1]) * hdt, (a0[2] + a1[2]) * hdt
+        v0, p0 = s.velocity, s.position
+        v1 = (v0[0] + dvx, v0[1] + dvy, v0[2] + dvz + _G * dt)
+        p1 = (
+            p0[0] + (v0[0] + v1[0]) * hdt,
+            p0[1] + (v0[1] + v1[1]) * hdt,
+            p0[2] + (v0[2] + v1[2]) * hdt,
+        )
+        s.position, s.velocity, s.quaternion = p1, v1, q
+        s.rate, s.accel_ned = rate, a1
         self.time_us = time_us
-        self._record()
+        # The open down-sampled interval's specific-force sums, NED.
+        sv, sp = self._sv, self._sp
+        sv1 = (sv[0] + dvx, sv[1] + dvy, sv[2] + dvz)
+        self._sp = (
+            sp[0] + (sv[0] + sv1[0]) * hdt,
+            sp[1] + (sv[1] + sv1[1]) * hdt,
+            sp[2] + (sv[2] + sv1[2]) * hdt,
+        )
+        self._sv = sv1
+        if not self._clock.add(dt):
+            return None
+        # Only the states at the ends of intervals are ever read back: the horizon's times.
+        self._window.append(
+            ((time_us - self._epoch_us) * 1e-6, p1, v1, q, self._a, self._b, self._q)
+        )
+        return self._close(rate, force)
+
+    def _close(self, rate: Vec3, force: Vec3) -> _Interval:
+        """End the open interval at the newest sample and start the next."""
+        clock = self._clock
+        span, samples = clock.span, clock.count
+        clock.reset()
+        self._mark_biases()
+        scale = 1.0 / span
+        sg, sa = self._bias_sum_g, self._bias_sum_a
+        mean_g = (sg[0] * scale, sg[1] * scale, sg[2] * scale)
+        mean_a = (sa[0] * scale, sa[1] * scale, sa[2] * scale)
+        self._bias_sum_g = self._bias_sum_a = (0.0, 0.0, 0.0)
+        q0, q1 = self._q_start, self.state.quaternion
+        r0 = _dcm(q0)
+        rotation = _normalised(_quat_mul((q0[0], -q0[1], -q0[2], -q0[3]), q1))
+        interval = (
+            self.time_us,
+            span,
+            samples,
+            rotation,
+            _rotate_back(r0, self._sv),
+            _rotate_back(r0, self._sp),
+            mean_g,
+            mean_a,
+            rate,
+            force,
+        )
+        self._q_start = q1
+        self._sv = self._sp = (0.0, 0.0, 0.0)
+        return interval
+
+    def _mark_biases(self) -> None:
+        """Add the biases in force since the last mark to the open interval's sums."""
+        elapsed = (self.time_us - self._bias_mark_us) * 1e-6
+        self._bias_mark_us = self.time_us
+        if elapsed > 0.0:
+            g, a, sg, sa = self._bias_g, self._bias_a, self._bias_sum_g, self._bias_sum_a
+            self._bias_sum_g = (
+                sg[0] + g[0] * elapsed,
+                sg[1] + g[1] * elapsed,
+                sg[2] + g[2] * elapsed,
+            )
+            self._bias_sum_a = (
+                sa[0] + a[0] * elapsed,
+                sa[1] + a[1] * elapsed,
+                sa[2] + a[2] * elapsed,
+            )
+
+    def set_biases(self, gyro_bias: Vec3, accel_bias: Vec3) -> None:
+        """The biases the following samples are corrected with."""
+        self._mark_biases()
+        self._bias_g, self._bias_a = gyro_bias, accel_bias
 
     def advance(self) -> None:
-        """The horizon moved on by one IMU sample: forget the record it left."""
+        """The horizon moved on by one interval: forget the record it left."""
         self._window.popleft()
 
     def correct(self, horizon_us: int, horizon: _Strapdown) -> None:
@@ -432,23 +586,89 @@ class _OutputPredictor:
         )
         s.velocity = (s.velocity[0] + dv[0], s.velocity[1] + dv[1], s.velocity[2] + dv[2])
         s.quaternion = _normalised(_quat_mul(dq, s.quaternion))
+        # The attitude error turns everything expressed in NED with the attitude: the last
+        # specific force, and the open interval's sums and start frame.
+        turn = _dcm(dq)
+        if s.accel_ned is not None:
+            s.accel_ned = _rotate(turn, s.accel_ned)
+        self._sv = _rotate(turn, self._sv)
+        self._sp = _rotate(turn, self._sp)
+        self._q_start = _normalised(_quat_mul(dq, self._q_start))
+
+
+def _rotate_back(r: Dcm, v: Vec3) -> Vec3:
+    """``rᵀ v``."""
+    return (
+        r[0] * v[0] + r[3] * v[1] + r[6] * v[2],
+        r[1] * v[0] + r[4] * v[1] + r[7] * v[2],
+        r[2] * v[0] + r[5] * v[1] + r[8] * v[2],
+    )
 
 
 # Flat indices into the 16 × 16 transition of its time-varying entries, in the order
-# _transition_values lists them: δv/δθ, δv/δb_a, δθ/δb_g, δp/δv.
+# _transition_values lists them: δv/δθ, δv/δb_a, δθ/δb_g, δp/δv, δp/δθ, δp/δb_a.
 _F_INDEX = np.array(
     [(VEL + i) * N_STATES + ATT + j for i in range(3) for j in range(3)]
     + [(VEL + i) * N_STATES + ACCEL_BIAS + j for i in range(3) for j in range(3)]
     + [(ATT + i) * N_STATES + GYRO_BIAS + j for i in range(3) for j in range(3)]
     + [(POS + i) * N_STATES + VEL + i for i in range(3)]
+    + [(POS + i) * N_STATES + ATT + j for i in range(3) for j in range(3)]
+    + [(POS + i) * N_STATES + ACCEL_BIAS + j for i in range(3) for j in range(3)]
 )
 
 
-def _transition_values(r: Dcm, a: Vec3, dt: float) -> list[float]:
-    """Entries of ``I + A dt`` for δv̇ = −[a]×δθ − R δb_a, δθ̇ = −R δb_g, δṗ = δv."""
-    ax, ay, az = a[0] * dt, a[1] * dt, a[2] * dt
-    minus_r = [-e * dt for e in r]
-    return [0.0, az, -ay, -az, 0.0, ax, ay, -ax, 0.0, *minus_r, *minus_r, dt, dt, dt]
+def _transition_values(minus_r: list[float], dv: Vec3, dp: Vec3, span: float) -> list[float]:
+    """Entries of the transition over ``span`` [s] for δv̇ = −[a]×δθ − R δb_a,
+    δθ̇ = −R δb_g, δṗ = δv, given ``minus_r`` = −span × the mean rotation (row-major) and
+    the velocity and position changes ``dv``, ``dp`` due to specific force, in NED, over
+    the span."""
+    vx, vy, vz = dv
+    px, py, pz = dp
+    half = 0.5 * span
+    return [
+        0.0,
+        vz,
+        -vy,
+        -vz,
+        0.0,
+        vx,
+        vy,
+        -vx,
+        0.0,
+        *minus_r,
+        *minus_r,
+        span,
+        span,
+        span,
+        0.0,
+        pz,
+        -py,
+        -pz,
+        0.0,
+        px,
+        py,
+        -px,
+        0.0,
+        *[e * half for e in minus_r],
+    ]
+
+
+def _field_frame_rows(field: Vec3) -> tuple[tuple[Vec3, Vec3], tuple[Vec3, Vec3]]:
+    """Two unit vectors u, v across the earth field m (u, v, m̂ right-handed), each with the
+    Jacobian row of the field innovation's NED component along it with respect to the
+    attitude error: (u × m)ᵀ = −|m| vᵀ and (v × m)ᵀ = |m| uᵀ."""
+    strength = math.sqrt(sum(c * c for c in field))
+    m = [c / strength for c in field]
+    a = (1.0, 0.0, 0.0) if abs(m[0]) < 0.9 else (0.0, 1.0, 0.0)
+    along = sum(ai * mi for ai, mi in zip(a, m, strict=True))
+    u = [ai - along * mi for ai, mi in zip(a, m, strict=True)]
+    norm = math.sqrt(sum(c * c for c in u))
+    ux, uy, uz = (c / norm for c in u)
+    vx, vy, vz = m[1] * uz - m[2] * uy, m[2] * ux - m[0] * uz, m[0] * uy - m[1] * ux
+    return (
+        ((ux, uy, uz), (-strength * vx, -strength * vy, -strength * vz)),
+        ((vx, vy, vz), (strength * ux, strength * uy, strength * uz)),
+    )
 
 
 class _ErrorStateFilter(ExtendedKalmanFilter):
@@ -493,12 +713,13 @@ class CopterEkf:
         self._mag_check = MagnetometerCheck(
             p.mag_strength_gauss, p.mag_strength_tolerance, to_us(p.mag_fail_time_s)
         )
-        self._field_ned = np.array(p.field_ned())
-        fx, fy, fz = self._field_ned
-        # [m_e]× for the magnetometer Jacobian R̂ᵀ[m_e]×.
-        self._field_skew = np.array([[0.0, -fz, fy], [fz, 0.0, -fx], [-fy, fx, 0.0]])
-        self._q_cache: dict[tuple[int, bool], Matrix] = {}
+        self._field_ned = p.field_ned()
+        self._mag_rows = _field_frame_rows(self._field_ned)
+        self._q_cache: dict[tuple[int, int, bool], Matrix] = {}
+        self._flags_cache: tuple[int, EstimatorFlags] | None = None
         self._batch = UpdateBatch(self._kf)
+        self._cov_cache: tuple[tuple[int, int], Matrix] | None = None
+        self._version = 0  # counts changes of the horizon state and covariance
         self._rejected = {"imu": 0, "gps": 0, "baro": 0, "mag": 0}
         self._late = 0
         # Alignment (before initialisation).
@@ -571,16 +792,15 @@ class CopterEkf:
 
     def predict(self, imu: ImuSample) -> None:
         """Take one IMU sample: align (before initialisation), else extend the output
-        predictor and advance the fusion horizon to ``imu.time_us − delay``."""
+        predictor and advance the fusion horizon to ``imu.time_us − delay``, one
+        down-sampled interval (EKF2_PREDICT_US) at a time."""
         fx, fy, fz = imu.accel_frd.tolist()
         gx, gy, gz = imu.gyro_frd.tolist()
         t = imu.time_us
-        if not all_finite(fx, fy, fz, gx, gy, gz) or (
-            self._last_imu_us is not None and t <= self._last_imu_us
-        ):
+        last = self._last_imu_us
+        if not math.isfinite(fx + fy + fz + gx + gy + gz) or (last is not None and t <= last):
             self._rejected["imu"] += 1
             return
-        last = self._last_imu_us
         self._last_imu_us = t
         if not self._initialised or last is None:
             self._align(t, (fx, fy, fz), (gx, gy, gz))
@@ -588,13 +808,18 @@ class CopterEkf:
         dt = (t - last) * 1e-6
         self._imu_dt = dt
         bg, ba = self._gyro_bias, self._accel_bias
-        rate = (gx - bg[0], gy - bg[1], gz - bg[2])
-        force = (fx - ba[0], fy - ba[1], fz - ba[2])
-        self._output.step(t, rate, force, dt)
-        self._pending.append((t, dt, (gx, gy, gz), (fx, fy, fz)))
+        interval = self._output.step(
+            t,
+            (gx - bg[0], gy - bg[1], gz - bg[2]),
+            (fx - ba[0], fy - ba[1], fz - ba[2]),
+            dt,
+        )
+        pending = self._pending
+        if interval is not None:
+            pending.append(interval)
         due = t - self._horizon_lag_us
-        while self._pending and self._pending[0][0] <= due:
-            self._advance_horizon(*self._pending.popleft())
+        while pending and pending[0][0] <= due:
+            self._advance_horizon(pending.popleft())
 
     def fuse_gps(self, gps: GpsSample) -> None:
         """Queue a GPS solution for fusion when the horizon reaches ``time_us − EKF2_GPS_DELAY``;
@@ -821,10 +1046,16 @@ class CopterEkf:
         self._horizon_us = t
         self._last_imu_us = t
         self._imu_dt = 0.0
-        self._pending: deque[tuple[int, float, Vec3, Vec3]] = deque()
+        self._pending: deque[_Interval] = deque()
+        self._horizon_rate: Vec3 = (0.0, 0.0, 0.0)
+        self._horizon_force: Vec3 = (0.0, 0.0, -_G)
+        self._version += 1
         self._line: DelayLine[tuple[_Fusion, Any]] = DelayLine()
         self._output = _OutputPredictor(
-            t, _Strapdown(state.position, state.velocity, state.quaternion)
+            t,
+            _Strapdown(state.position, state.velocity, state.quaternion),
+            gyro_bias,
+            self.params.predict_interval_s,
         )
         self._batch.clear()
         self._const_pos = not gps_aided
@@ -858,56 +1089,113 @@ class CopterEkf:
         q[BARO_BIAS] = p.baro_bias_noise**2 * span
         return q
 
-    def _step_noise(self, dt: float) -> Matrix:
-        key = (round(dt * 1e6), self._accel_error_until_us is not None)
+    def _noise_matrix(self, dt: float, span: float) -> Matrix:
+        """:meth:`_process_noise` as a matrix, cached (IMU intervals and spans repeat)."""
+        key = (round(dt * 1e6), round(span * 1e6), self._accel_error_until_us is not None)
         Q = self._q_cache.get(key)
         if Q is None:
-            Q = np.diag(self._process_noise(dt, dt))
+            if len(self._q_cache) > 256:  # irregular IMU timing: keep the cache bounded
+                self._q_cache.clear()
+            Q = np.diag(self._process_noise(dt, span))
             self._q_cache[key] = Q
         return Q
 
-    def _advance_horizon(self, t: int, dt: float, gyro: Vec3, accel: Vec3) -> None:
+    def _advance_horizon(self, interval: _Interval) -> None:
+        """Predict over one down-sampled interval, then fuse what is due at its end."""
         kf = self._kf
-        kf.Q = self._step_noise(dt)
-        kf.predict(u=(dt, gyro, accel))
+        t, span, samples = interval[0], interval[1], interval[2]
+        self._interval = interval
+        kf.Q = self._noise_matrix(span / samples, span)
+        kf.predict()
         self._horizon_us = t
+        self._version += 1
         self._output.advance()
         if self._accel_error_until_us is not None and t >= self._accel_error_until_us:
             self._accel_error_until_us = None
-        for t_meas, (fuse, data) in self._line.pop_due(t):
+        pop = self._line.pop
+        while (due := pop(t)) is not None:
+            t_meas, (fuse, data) = due
             fuse(t_meas, (t_meas - t) * 1e-6, data)
         if self._const_pos and t - self._last_fake_us >= _FAKE_POS_INTERVAL_US:
             self._fuse_fake_position(t)
-        self._flush()
+        if self._batch:
+            self._flush()
         if self._corrected:
             self._corrected = False
             self._output.correct(t, self._horizon)
 
-    def _propagate_horizon(self, u: tuple[float, Vec3, Vec3]) -> None:
-        """filterpy's ``predict_x``: propagate the nominal state and fill F for the step."""
-        dt, gyro, accel = u
+    def _propagate_horizon(self, _u: Any) -> None:
+        """filterpy's ``predict_x``: apply the down-sampled interval to the nominal state and
+        fill F for it."""
+        _, span, _, rotation, sv, sp, mean_g, mean_a, rate, force = self._interval
         bg, ba = self._gyro_bias, self._accel_bias
-        rate = (gyro[0] - bg[0], gyro[1] - bg[1], gyro[2] - bg[2])
-        force = (accel[0] - ba[0], accel[1] - ba[1], accel[2] - ba[2])
+        # The interval was corrected with the biases of its arrival; correct it for the
+        # change since (to first order: the change is a fraction of the bias noise).
+        egx, egy, egz = bg[0] - mean_g[0], bg[1] - mean_g[1], bg[2] - mean_g[2]
+        eax, eay, eaz = ba[0] - mean_a[0], ba[1] - mean_a[1], ba[2] - mean_a[2]
+        half = 0.5 * span
+        hh = half * span
+        # Right-multiplied by Exp(−e_g·span) to first order (normalised below).
+        rotation = _quat_mul(rotation, (1.0, -egx * half, -egy * half, -egz * half))
+        svx, svy, svz = sv[0] - eax * span, sv[1] - eay * span, sv[2] - eaz * span
+        spx, spy, spz = sp[0] - eax * hh, sp[1] - eay * hh, sp[2] - eaz * hh
         h = self._horizon
-        r = h.step(rate, force, dt)
-        assert h.accel_ned is not None
-        self._kf.F.put(_F_INDEX, _transition_values(r, h.accel_ned, dt))
+        q0 = h.quaternion
+        r0 = _dcm(q0)
+        dv = (
+            r0[0] * svx + r0[1] * svy + r0[2] * svz,
+            r0[3] * svx + r0[4] * svy + r0[5] * svz,
+            r0[6] * svx + r0[7] * svy + r0[8] * svz,
+        )
+        dp = (
+            r0[0] * spx + r0[1] * spy + r0[2] * spz,
+            r0[3] * spx + r0[4] * spy + r0[5] * spz,
+            r0[6] * spx + r0[7] * spy + r0[8] * spz,
+        )
+        p0, v0 = h.position, h.velocity
+        g_span = _G * span
+        h.position = (
+            p0[0] + v0[0] * span + dp[0],
+            p0[1] + v0[1] * span + dp[1],
+            p0[2] + v0[2] * span + dp[2] + g_span * half,
+        )
+        h.velocity = (v0[0] + dv[0], v0[1] + dv[1], v0[2] + dv[2] + g_span)
+        q1 = _normalised(_quat_mul(q0, rotation))
+        h.quaternion = q1
+        r1 = _dcm(q1)
+        # For carrying measurements back from the horizon: the last rate and specific force.
+        self._horizon_rate = (rate[0] - egx, rate[1] - egy, rate[2] - egz)
+        self._horizon_force = (force[0] - eax, force[1] - eay, force[2] - eaz)
+        # −span × the interval's mean rotation.
+        minus_r = [-half * (e0 + e1) for e0, e1 in zip(r0, r1, strict=True)]
+        self._kf.F.put(_F_INDEX, _transition_values(minus_r, dv, dp, span))
 
     def _covariance_now(self) -> Matrix:
-        """The horizon covariance carried over the output window by one first-order step."""
+        """The horizon covariance carried over the output window by one first-order step
+        (computed once per IMU sample and horizon state: estimate() and status() share it)."""
+        key = (self._output.time_us, self._version)
+        cached = self._cov_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
         P: Matrix = self._kf.P
         out = self._output.state
         lead = (self._output.time_us - self._horizon_us) * 1e-6
-        if lead <= 0.0:
-            return P
-        F = np.eye(N_STATES)
-        F.put(
-            _F_INDEX,
-            _transition_values(_dcm(out.quaternion), out.accel_ned or (0.0, 0.0, -_G), lead),
-        )
-        result: Matrix = F @ P @ F.T + np.diag(self._process_noise(self._imu_dt, lead))
-        return result
+        if lead > 0.0:
+            a = out.accel_ned or (0.0, 0.0, -_G)
+            half = 0.5 * lead * lead
+            F = np.eye(N_STATES)
+            F.put(
+                _F_INDEX,
+                _transition_values(
+                    [-lead * e for e in _dcm(out.quaternion)],
+                    (a[0] * lead, a[1] * lead, a[2] * lead),
+                    (a[0] * half, a[1] * half, a[2] * half),
+                    lead,
+                ),
+            )
+            P = F @ P @ F.T + self._noise_matrix(self._imu_dt, lead)
+        self._cov_cache = (key, P)
+        return P
 
     # --- horizon: updates ---------------------------------------------------------------
 
@@ -931,6 +1219,7 @@ class CopterEkf:
         bg, ba = self._gyro_bias, self._accel_bias
         self._gyro_bias = (bg[0] + d[9], bg[1] + d[10], bg[2] + d[11])
         self._accel_bias = (ba[0] + d[12], ba[1] + d[13], ba[2] + d[14])
+        self._output.set_biases(self._gyro_bias, self._accel_bias)
         self._baro_bias += d[15]
         self._corrected = True
 
@@ -940,9 +1229,9 @@ class CopterEkf:
         self._flush()
         h = self._horizon
         P = self._kf.P
-        sources = [(self._gps_pos_v, [2])]
+        sources: list[tuple[AidSource, tuple[int, ...]]] = [(self._gps_pos_v, (2,))]
         if self._horizontal_aiding(t):
-            sources += [(self._gps_pos_h, [0, 1]), (self._gps_vel, [3, 4, 5])]
+            sources += [(self._gps_pos_h, (0, 1)), (self._gps_vel, (3, 4, 5))]
         else:
             # As EKF2 (re)starting GPS fusion; the reset uses this sample's horizontal data.
             pn, pe, _ = gps.position_ned
@@ -954,32 +1243,37 @@ class CopterEkf:
             self._gps_vel.reset(t)
             self._const_pos = False
             self._corrected = True
-        # The measurement describes ``lead`` (≤ 0, under one IMU period) before the horizon.
+        # The measurement describes ``lead`` (≤ 0, under one prediction interval) before the
+        # horizon: position carried back by the velocity, velocity by the acceleration.
         v = h.velocity
-        predicted = [h.position[i] + v[i] * lead for i in range(3)] + list(v)
-        H = np.zeros((6, N_STATES))
-        for i in range(3):
-            H[i, POS + i] = 1.0
-            H[i, VEL + i] = lead
-            H[3 + i, VEL + i] = 1.0
+        f = _rotate(_dcm(h.quaternion), self._horizon_force)
+        a = (f[0], f[1], f[2] + _G)
+        carry = [v[0] * lead, v[1] * lead, v[2] * lead, a[0] * lead, a[1] * lead, a[2] * lead]
+        predicted = [h.position[i] + carry[i] for i in range(3)] + [
+            v[i] + carry[3 + i] for i in range(3)
+        ]
+        rows: list[tuple[tuple[int, ...], tuple[float, ...]]] = [
+            ((POS + i, VEL + i), (1.0, lead)) for i in range(3)
+        ]
+        # Velocity rows over the three velocity states: the batch fuses them as a group.
+        rows += [(_VEL_INDICES, (1.0, 0.0, 0.0)), (_VEL_INDICES, (0.0, 1.0, 0.0))]
+        rows.append((_VEL_INDICES, (0.0, 0.0, 1.0)))
         measured = gps.position_ned + gps.velocity_ned
         innovation = [measured[i] - predicted[i] for i in range(6)]
         noise = [gps.var_horizontal] * 2 + [gps.var_vertical] + [gps.var_velocity] * 3
-        S = innovation_variances(H, P, noise)
-        rows: list[int] = []
         for source, axes in sources:
-            if source.test(t, [innovation[i] for i in axes], [S[i] for i in axes]):
+            S = [innovation_variance(P, *rows[i], noise[i]) for i in axes]
+            if source.test(t, [innovation[i] for i in axes], S):
                 source.fused(t)
-                rows += axes
+                for i in axes:
+                    self._batch.add(*rows[i], innovation[i], noise[i])
             elif source.reset_due(t):
                 # Steadily rejected but self-consistent: the estimate left the GPS, not the
                 # other way round.
                 for i in axes:
-                    self._reset_gps_axis(i, measured[i] - (v[i] * lead if i < 3 else 0.0), noise[i])
+                    self._reset_gps_axis(i, measured[i] - carry[i], noise[i])
                 source.reset(t)
         self._check_vertical_accel(t)
-        if rows:
-            self._batch.add(H[rows], [innovation[i] for i in rows], [noise[i] for i in rows])
 
     def _reset_gps_axis(self, axis: int, value: float, variance: float) -> None:
         """Set one position (0–2) or velocity (3–5) component at the horizon, uncorrelated."""
@@ -998,21 +1292,31 @@ class CopterEkf:
     def _fuse_baro(self, t: int, lead: float, height: float) -> None:
         h = self._horizon
         predicted = -(h.position[2] + h.velocity[2] * lead) + self._baro_bias
-        H = np.zeros((1, N_STATES))
-        H[0, POS + 2] = -1.0
-        H[0, VEL + 2] = -lead
-        H[0, BARO_BIAS] = 1.0
-        noise = [self.params.baro_noise**2]
-        S = innovation_variances(H, self._kf.P, noise)
-        innovation = [height - predicted]
-        if self._baro.test(t, innovation, S):
+        values = (-1.0, -lead, 1.0)
+        noise = self.params.baro_noise**2
+        item = self._kf.P.item
+        # h P hᵀ for h = (−1 at height, −lead at down velocity, 1 at the offset).
+        S = (
+            noise
+            + item(POS + 2, POS + 2)
+            + item(BARO_BIAS, BARO_BIAS)
+            - 2.0 * item(POS + 2, BARO_BIAS)
+            + lead
+            * (
+                lead * item(VEL + 2, VEL + 2)
+                + 2.0 * item(POS + 2, VEL + 2)
+                - 2.0 * item(VEL + 2, BARO_BIAS)
+            )
+        )
+        innovation = height - predicted
+        if self._baro.test(t, (innovation,), (S,)):
             self._baro.fused(t)
-            self._batch.add(H, innovation, noise)
+            self._batch.add(_BARO_INDICES, values, innovation, noise)
         elif self._baro.reset_due(t):
             # The barometer disagrees steadily with the height estimate: re-learn its offset.
             self._flush()
             self._baro_bias = height + h.position[2] + h.velocity[2] * lead
-            reset_states(self._kf.P, [BARO_BIAS], [noise[0] + self._kf.P[POS + 2, POS + 2]])
+            reset_states(self._kf.P, [BARO_BIAS], [noise + self._kf.P[POS + 2, POS + 2]])
             self._baro.reset(t)
 
     def _fuse_mag(self, t: int, lead: float, field: Vec3) -> None:
@@ -1021,16 +1325,46 @@ class CopterEkf:
             return
         problem = check.precheck(field)
         if problem is None:
-            rt = np.array(_dcm(self._horizon.quaternion)).reshape(3, 3).T
-            predicted = (rt @ self._field_ned).tolist()
-            H = np.zeros((3, N_STATES))
-            H[:, ATT : ATT + 3] = rt @ self._field_skew
-            noise = [self.params.mag_noise**2] * 3
-            S = innovation_variances(H, self._kf.P, noise)
-            innovation = [field[i] - predicted[i] for i in range(3)]
-            if self._mag.test(t, innovation, S):
+            r = _dcm(self._horizon.quaternion)
+            mx, my, mz = self._field_ned
+            # The expected body field R̂ᵀ m_e, carried back over ``lead`` by the body rate
+            # (Exp(−ω·lead) m ≈ m − ω·lead × m). Jacobian rows R̂ᵀ[m_e]×: row i is
+            # (column i of R̂) × m_e.
+            w = self._horizon_rate
+            wx, wy, wz = w[0] * lead, w[1] * lead, w[2] * lead
+            (b00, b01, b02), (_, b11, b12), (_, _, b22) = self._kf.P[
+                ATT : ATT + 3, ATT : ATT + 3
+            ].tolist()
+            noise = self.params.mag_noise**2
+            bx = r[0] * mx + r[3] * my + r[6] * mz
+            by = r[1] * mx + r[4] * my + r[7] * mz
+            bz = r[2] * mx + r[5] * my + r[8] * mz
+            nx = field[0] - (bx - (wy * bz - wz * by))
+            ny = field[1] - (by - (wz * bx - wx * bz))
+            nz = field[2] - (bz - (wx * by - wy * bx))
+            S = []
+            for cx, cy, cz in ((r[0], r[3], r[6]), (r[1], r[4], r[7]), (r[2], r[5], r[8])):
+                h0, h1, h2 = cy * mz - cz * my, cz * mx - cx * mz, cx * my - cy * mx
+                S.append(
+                    noise
+                    + h0 * h0 * b00
+                    + h1 * h1 * b11
+                    + h2 * h2 * b22
+                    + 2.0 * (h0 * h1 * b01 + h0 * h2 * b02 + h1 * h2 * b12)
+                )
+            if self._mag.test(t, (nx, ny, nz), S):
                 self._mag.fused(t)
-                self._batch.add(H, innovation, noise)
+                # Fused in NED about the field: the noise is isotropic, so the rotated
+                # innovation R̂ν carries the same information, and its component along the
+                # field none (m_e × δθ ⟂ m_e); the other two have constant Jacobian rows.
+                # The same update as the three body axes one after another, in two rows.
+                en = r[0] * nx + r[1] * ny + r[2] * nz
+                ee = r[3] * nx + r[4] * ny + r[5] * nz
+                ed = r[6] * nx + r[7] * ny + r[8] * nz
+                (u, row_u), (v, row_v) = self._mag_rows
+                add = self._batch.add
+                add(_ATT_INDICES, row_u, u[0] * en + u[1] * ee + u[2] * ed, noise)
+                add(_ATT_INDICES, row_v, v[0] * en + v[1] * ee + v[2] * ed, noise)
             else:
                 problem = f"innovation test ratio {self._mag.test_ratio:.1f}"
         check.report(t, problem)
@@ -1038,13 +1372,9 @@ class CopterEkf:
     def _fuse_fake_position(self, t: int) -> None:
         """Constant-position mode: the start position as a measurement (EKF2 fake position)."""
         h = self._horizon
-        H = np.zeros((2, N_STATES))
-        H[0, POS] = H[1, POS + 1] = 1.0
-        innovation = [
-            self._fake_position[0] - h.position[0],
-            self._fake_position[1] - h.position[1],
-        ]
-        self._batch.add(H, innovation, [self.params.noaid_noise**2] * 2)
+        noise = self.params.noaid_noise**2
+        self._batch.add((POS,), (1.0,), self._fake_position[0] - h.position[0], noise)
+        self._batch.add((POS + 1,), (1.0,), self._fake_position[1] - h.position[1], noise)
         self._last_fake_us = t
 
     def _check_vertical_accel(self, t: int) -> None:
@@ -1071,27 +1401,27 @@ class CopterEkf:
         )
 
     def _flags(self) -> EstimatorFlags:
-        t = self._horizon_us
-        flags = EstimatorFlags.ATTITUDE
+        cached = self._flags_cache
+        if cached is not None and cached[0] == self._version:
+            return cached[1]
+        # Composed as a plain int: IntFlag operators cost a microsecond each.
+        t, noaid = self._horizon_us, self._noaid_us
+        flags = _ATTITUDE
         if self._horizontal_aiding(t):
-            flags |= (
-                EstimatorFlags.VELOCITY_HORIZ
-                | EstimatorFlags.POS_HORIZ_REL
-                | EstimatorFlags.PRED_POS_HORIZ_REL
-            )
-        if self._gps_pos_h.fused_within(t, self._noaid_us):
-            flags |= EstimatorFlags.POS_HORIZ_ABS | EstimatorFlags.PRED_POS_HORIZ_ABS
-        vertical = self._baro.fused_within(t, self._noaid_us) or self._gps_pos_v.fused_within(
-            t, self._noaid_us
-        )
-        if vertical or self._gps_vel.fused_within(t, self._noaid_us):
-            flags |= EstimatorFlags.VELOCITY_VERT
+            flags |= _HORIZONTAL_RELATIVE
+        if self._gps_pos_h.fused_within(t, noaid):
+            flags |= _HORIZONTAL_ABSOLUTE
+        vertical = self._baro.fused_within(t, noaid) or self._gps_pos_v.fused_within(t, noaid)
+        if vertical or self._gps_vel.fused_within(t, noaid):
+            flags |= _VELOCITY_VERT
         if vertical:
-            flags |= EstimatorFlags.POS_VERT_ABS
+            flags |= _POS_VERT_ABS
         if self._const_pos:
-            flags |= EstimatorFlags.CONST_POS_MODE
+            flags |= _CONST_POS_MODE
         if self._gps_pos_h.rejecting:
-            flags |= EstimatorFlags.GPS_GLITCH
+            flags |= _GPS_GLITCH
         if self._accel_error_until_us is not None:
-            flags |= EstimatorFlags.ACCEL_ERROR
-        return flags
+            flags |= _ACCEL_ERROR
+        result = EstimatorFlags(flags)
+        self._flags_cache = (self._version, result)
+        return result

@@ -8,30 +8,44 @@ State
     carries the nonlinear motion.
 
 Prediction (:meth:`RoverEkf.predict`)
-    Every IMU sample: yaw integrates the gyro's z rate, speed the accelerometer's forward
-    axis (on level ground the forward specific force is the forward acceleration), both
-    bias-corrected and averaged over the interval; position integrates speed along the
-    mid-interval heading. Process noise is EKF2's (EKF2_GYR_NOISE, EKF2_ACC_NOISE and the
-    bias densities; see :class:`~autopilot.estimation.common.EkfParams`).
+    As EKF2, not at the IMU rate. The output predictor integrates every IMU sample: yaw the
+    gyro's z rate, speed the accelerometer's forward axis (on level ground the forward
+    specific force is the forward acceleration), both bias-corrected and averaged over the
+    sample interval; position speed along the mid-interval heading. On arrival the samples
+    are down-sampled into intervals of EKF2_PREDICT_US (three at 250 Hz and 10 ms, rounded
+    as EKF2's ``ImuDownSampler``): the raw gyro and accelerometer integrated over each, EKF2's
+    delta angle and delta velocity. The horizon predicts once per interval: the turn and
+    speed change corrected with its biases, position along the interval's mid heading at its
+    mid speed (a chord of the path: within nanometres of the IMU-rate integration at rover
+    speeds). Process noise is EKF2's (EKF2_GYR_NOISE, EKF2_ACC_NOISE and the bias densities;
+    see :class:`~autopilot.estimation.common.EkfParams`), summed over the interval's
+    samples.
 
 Measurements
     * Wheel odometry: over each encoder interval, forward speed ``r(Δθ_L + Δθ_R)/(2Δt)`` and
       yaw rate ``r(Δθ_L − Δθ_R)/(bΔt)`` (FRD: a right turn has the left wheel leading),
-      fused at the interval's midpoint as speed and as ``gyro − bias`` (so the wheels
-      calibrate the gyro). Wheel radius and track are parameters; wheel slip and scale
-      errors are not modelled beyond the noise.
+      fused at the interval's midpoint as speed and as ``gyro − bias`` with the gyro sample
+      at or after it (so the wheels calibrate the gyro). Wheel radius and track are
+      parameters; wheel slip and scale errors are not modelled beyond the noise.
     * GPS: north/east position and velocity ``speed·(cos yaw, sin yaw)``, gated as two
       sources; GPS height is not used.
     * Magnetometer: heading ``atan2(−m_y, m_x)`` plus declination (level), gated with
       EKF2_HDG_GATE; failures detected as the copter's
       (:class:`~autopilot.estimation.common.MagnetometerCheck`).
 
+    Everything accepted at one prediction is fused one scalar row after another, each with
+    its own gain (:class:`~autopilot.estimation.common.UpdateBatch`: Joseph form on the
+    filterpy filter's ``x`` and ``P``, no matrix inverse).
+
 Delay handling
     As the copter filter and EKF2: the filter runs at a fusion horizon EKF2_GPS_DELAY behind
-    the newest IMU sample and each measurement is fused when the horizon reaches the time it
-    describes. The rover's state is small, so :meth:`RoverEkf.estimate` carries the horizon
-    state to the newest IMU sample by integrating the buffered samples (and the covariance by
-    one first-order step) instead of keeping an output predictor.
+    the newest IMU sample and each measurement is fused at the first prediction at or after
+    the time it describes, carried back over the gap (under one EKF2_PREDICT_US): position
+    by the velocity, speed by the acceleration, heading by the turn rate. An output
+    predictor, as the copter's, carries the horizon's solution to the newest IMU sample:
+    each sample is integrated onto it, and each correction of the horizon is applied to it
+    (position, velocity from speed and heading, yaw, speed). :meth:`RoverEkf.estimate`
+    reports it with the horizon covariance carried over the window by one first-order step.
 
 Aiding, resets and health
     Odometry is relative aiding: it keeps horizontal velocity and relative position valid
@@ -73,12 +87,13 @@ from autopilot.estimation.common import (
     EstimatorFlags,
     EstimatorStatus,
     GpsMeasurement,
+    ImuDownSampler,
     InnovationRecord,
     Kinematics,
     MagnetometerCheck,
     UpdateBatch,
     all_finite,
-    innovation_variances,
+    innovation_variance,
     magnetic_heading,
     reset_states,
     to_us,
@@ -95,11 +110,19 @@ Matrix = NDArray[np.float64]
 
 NORTH, EAST, YAW, SPEED, GYRO_BIAS, ACCEL_BIAS = range(6)
 N_STATES = 6
+_ODOMETRY_INDICES = (SPEED, GYRO_BIAS, ACCEL_BIAS)
+
+_ALWAYS = (
+    EstimatorFlags.ATTITUDE | EstimatorFlags.VELOCITY_VERT | EstimatorFlags.POS_VERT_ABS
+).value
+_HORIZONTAL_RELATIVE = (
+    EstimatorFlags.VELOCITY_HORIZ | EstimatorFlags.POS_HORIZ_REL | EstimatorFlags.PRED_POS_HORIZ_REL
+).value
+_HORIZONTAL_ABSOLUTE = (EstimatorFlags.POS_HORIZ_ABS | EstimatorFlags.PRED_POS_HORIZ_ABS).value
+_GPS_GLITCH = EstimatorFlags.GPS_GLITCH.value
 
 # A fusion at the horizon: (measurement time [µs], its lead on the horizon [s] (≤ 0), data).
 _Fusion = Callable[[int, float, Any], None]
-# A buffered IMU sample: time [µs], interval [s], gyro z [rad/s], accel x [m/s²].
-_ImuEntry = tuple[int, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -218,9 +241,10 @@ class _Motion:
     rate: float | None = None
     accel: float | None = None
 
-    def step(self, rate: float, accel: float, dt: float) -> tuple[float, float, float]:
+    def step(self, rate: float, accel: float, dt: float) -> None:
         """Integrate one IMU interval with the bias-corrected yaw rate [rad/s] and forward
-        acceleration [m/s²] at its end; returns the mid heading and speed and the step."""
+        acceleration [m/s²] at its end: yaw and speed by the trapezoidal rule, position
+        along the mid heading at the mid speed."""
         r0 = rate if self.rate is None else self.rate
         a0 = accel if self.accel is None else self.accel
         turn = 0.5 * (r0 + rate) * dt
@@ -232,10 +256,13 @@ class _Motion:
         self.yaw = wrap_pi(self.yaw + turn)
         self.speed = speed1
         self.rate, self.accel = rate, accel
-        return mid_yaw, mid_speed, dt
 
-    def copy(self) -> _Motion:
-        return _Motion(self.north, self.east, self.yaw, self.speed, self.rate, self.accel)
+
+# A down-sampled IMU interval (EKF2's down-sampled IMU sample): end time [µs], span [s],
+# the raw (uncorrected) gyro z and accelerometer x trapezoids over it [rad], [m/s], and its
+# raw samples (time [µs], gyro z, accel x), for the odometry and for carrying measurements
+# back from the horizon.
+_Interval = tuple[int, float, float, float, list[tuple[int, float, float]]]
 
 
 # Flat indices of the transition's time-varying entries, in _transition_values' order.
@@ -256,7 +283,8 @@ _F_INDEX = np.array(
 
 
 def _transition_values(mid_yaw: float, mid_speed: float, dt: float) -> list[float]:
-    """Jacobian entries of one step: a bias shifts the mid heading and speed by half a step."""
+    """Jacobian entries of one step of ``dt`` [s] along the mid heading at the mid speed:
+    a bias shifts the mid heading and speed by half a step."""
     c, s = math.cos(mid_yaw) * dt, math.sin(mid_yaw) * dt
     half = 0.5 * dt
     return [
@@ -271,6 +299,133 @@ def _transition_values(mid_yaw: float, mid_speed: float, dt: float) -> list[floa
         -dt,
         -dt,
     ]
+
+
+# One output record: time since the predictor's start [s], north, east, yaw, speed as
+# integrated, and the accumulated corrections (A_n, A_e, B_n, B_e, Y, S) when it was written.
+_Record = tuple[float, float, float, float, float, float, float, float, float, float, float]
+
+
+class _OutputPredictor:
+    """The horizon's solution carried forward to the newest IMU sample, as the copter's
+    (EKF2's output predictor): each IMU sample is integrated onto the newest output motion,
+    the motion at the ends of down-sampled intervals (the horizon's future times) recorded;
+    when the horizon is corrected, the difference between it and the record
+    at the same instant is applied to the output: position and velocity errors (a velocity
+    error, from speed and yaw, also moving the position by the output's lead), yaw and speed.
+    Corrections accumulate (A = Σ(δp − t·δv), B = Σ δv, Y = Σ δψ, S = Σ δs) so that a
+    record is brought up to date when read.
+    """
+
+    __slots__ = (
+        "_a",
+        "_accel",
+        "_b",
+        "_clock",
+        "_epoch_us",
+        "_gyro",
+        "_s",
+        "_samples",
+        "_speed_sum",
+        "_turn_sum",
+        "_window",
+        "_y",
+        "state",
+        "time_us",
+    )
+
+    def __init__(self, time_us: int, state: _Motion, predict_interval_s: float) -> None:
+        self._clock = ImuDownSampler(predict_interval_s)
+        self._turn_sum = self._speed_sum = 0.0
+        self._gyro: float | None = None  # the last raw sample
+        self._accel = 0.0
+        self._samples: list[tuple[int, float, float]] = []
+        self.state = state
+        self.time_us = time_us
+        self._epoch_us = time_us
+        self._a = (0.0, 0.0)
+        self._b = (0.0, 0.0)
+        self._y = 0.0
+        self._s = 0.0
+        self._window: deque[_Record] = deque()
+        self._record()
+
+    def _record(self) -> None:
+        m = self.state
+        a, b = self._a, self._b
+        self._window.append(
+            (
+                (self.time_us - self._epoch_us) * 1e-6,
+                m.north,
+                m.east,
+                m.yaw,
+                m.speed,
+                a[0],
+                a[1],
+                b[0],
+                b[1],
+                self._y,
+                self._s,
+            )
+        )
+
+    def step(
+        self, time_us: int, gyro: float, accel: float, bias_g: float, bias_a: float, dt: float
+    ) -> _Interval | None:
+        """Integrate one IMU sample (raw yaw rate and forward specific force, and the biases
+        to correct them with) onto the newest motion; returns the down-sampled interval it
+        completes, if it does.
+
+        Down-sampling (as EKF2, on arrival): over each interval of EKF2_PREDICT_US
+        (:class:`~autopilot.estimation.common.ImuDownSampler`) the raw gyro and
+        accelerometer are integrated by the trapezoidal rule, the delta angle and delta
+        velocity the horizon corrects with its own biases.
+        """
+        self.state.step(gyro - bias_g, accel - bias_a, dt)
+        self.time_us = time_us
+        g0 = gyro if self._gyro is None else self._gyro
+        a0 = accel if self._gyro is None else self._accel
+        self._turn_sum += 0.5 * (g0 + gyro) * dt
+        self._speed_sum += 0.5 * (a0 + accel) * dt
+        self._gyro, self._accel = gyro, accel
+        self._samples.append((time_us, gyro, accel))
+        clock = self._clock
+        if not clock.add(dt):
+            return None
+        self._record()  # only the states at the ends of intervals are read back
+        interval = (time_us, clock.span, self._turn_sum, self._speed_sum, self._samples)
+        clock.reset()
+        self._turn_sum = self._speed_sum = 0.0
+        self._samples = []
+        return interval
+
+    def advance(self) -> None:
+        """The horizon moved on by one interval: forget the record it left."""
+        self._window.popleft()
+
+    def correct(self, horizon_us: int, north: float, east: float, yaw: float, speed: float) -> None:
+        """Make the record at the horizon equal the horizon motion, and move the output."""
+        t, n, e, psi, v, an, ae, bn, be, y, s = self._window[0]
+        (An, Ae), (Bn, Be) = self._a, self._b
+        n += An - an + t * (Bn - bn)
+        e += Ae - ae + t * (Be - be)
+        psi += self._y - y
+        v += self._s - s
+        dn, de = north - n, east - e
+        dyaw = wrap_pi(yaw - psi)
+        dspeed = speed - v
+        dvn = speed * math.cos(yaw) - v * math.cos(psi)
+        dve = speed * math.sin(yaw) - v * math.sin(psi)
+        self._a = (An + dn - t * dvn, Ae + de - t * dve)
+        self._b = (Bn + dvn, Be + dve)
+        self._y += dyaw
+        self._s += dspeed
+        m = self.state
+        lead = (self.time_us - horizon_us) * 1e-6
+        m.north += dn + lead * dvn
+        m.east += de + lead * dve
+        m.yaw = wrap_pi(m.yaw + dyaw)
+        m.speed += dspeed
 
 
 class _RoverFilter(ExtendedKalmanFilter):
@@ -313,7 +468,10 @@ class RoverEkf:
         self._mag_check = MagnetometerCheck(
             p.mag_strength_gauss, p.mag_strength_tolerance, to_us(p.mag_fail_time_s)
         )
-        self._q_cache: dict[int, Matrix] = {}
+        self._q_cache: dict[tuple[int, int], Matrix] = {}
+        self._cov_cache: tuple[tuple[int, int], Matrix] | None = None
+        self._flags_cache: tuple[int, EstimatorFlags] | None = None
+        self._version = 0  # counts changes of the horizon state and covariance
         self._rejected = {"imu": 0, "gps": 0, "wheels": 0, "mag": 0}
         self._late = 0
         self._last_imu_us: int | None = None
@@ -369,23 +527,28 @@ class RoverEkf:
         self._start(time_us, np.array([north, east, wrap_pi(yaw), speed, 0.0, 0.0]), covariance)
 
     def predict(self, imu: ImuSample) -> None:
-        """Take one IMU sample: align (before initialisation), else advance the fusion
-        horizon to ``imu.time_us − delay``."""
-        accel = float(imu.accel_frd[0])
-        gyro = float(imu.gyro_frd[2])
+        """Take one IMU sample: align (before initialisation), else extend the output
+        predictor and advance the fusion horizon to ``imu.time_us − delay``, one
+        down-sampled interval (EKF2_PREDICT_US) at a time."""
+        accel = imu.accel_frd.item(0)
+        gyro = imu.gyro_frd.item(2)
         t = imu.time_us
         last = self._last_imu_us
-        if not all_finite(accel, gyro) or (last is not None and t <= last):
+        if not math.isfinite(accel + gyro) or (last is not None and t <= last):
             self._rejected["imu"] += 1
             return
         self._last_imu_us = t
         if not self._initialised or last is None:
             self._align(t, gyro, accel)
             return
-        self._pending.append((t, (t - last) * 1e-6, gyro, accel))
+        dt = (t - last) * 1e-6
+        interval = self._output.step(t, gyro, accel, self._bias_g, self._bias_a, dt)
+        pending = self._pending
+        if interval is not None:
+            pending.append(interval)
         due = t - self._horizon_lag_us
-        while self._pending and self._pending[0][0] <= due:
-            self._advance_horizon(*self._pending.popleft())
+        while pending and pending[0][0] <= due:
+            self._advance_horizon(pending.popleft())
 
     def fuse_wheels(self, wheels: WheelEncoderSample) -> None:
         """Take an encoder sample; the interval since the previous one is queued as an
@@ -438,14 +601,13 @@ class RoverEkf:
     def estimate(self) -> RoverEstimate:
         """The solution at the newest IMU sample; raises ``RuntimeError`` before initialisation."""
         self._require_initialised()
-        motion, time_us = self._now()
-        P = self._covariance_now(motion, time_us)
+        motion, time_us = self._output.state, self._output.time_us
+        P = self._covariance_now()
         reason = unhealthy_reason(self._flags())
         c, s = math.cos(motion.yaw), math.sin(motion.yaw)
         v = motion.speed
         J = np.array([[c, -v * s], [s, v * c]])  # velocity NE with respect to (speed, yaw)
-        speed_yaw = P[np.ix_([SPEED, YAW], [SPEED, YAW])]
-        x = self._kf.x
+        speed_yaw = np.array([[P[SPEED, SPEED], P[SPEED, YAW]], [P[YAW, SPEED], P[YAW, YAW]]])
         return RoverEstimate(
             time_us=time_us,
             position_ned=np.array([motion.north, motion.east, 0.0]),
@@ -453,9 +615,9 @@ class RoverEkf:
             yaw=motion.yaw,
             quaternion=quat_from_euler(0.0, 0.0, motion.yaw),
             speed=v,
-            gyro_bias_z=float(x[GYRO_BIAS]),
-            accel_bias_x=float(x[ACCEL_BIAS]),
-            covariance=P,
+            gyro_bias_z=self._bias_g,
+            accel_bias_x=self._bias_a,
+            covariance=P.copy(),
             position_covariance=P[:2, :2].copy(),
             velocity_covariance=J @ speed_yaw @ J.T,
             healthy=reason is None,
@@ -466,25 +628,24 @@ class RoverEkf:
         """The solution at the newest IMU sample without covariances (see
         :class:`~autopilot.estimation.common.Kinematics`); level attitude."""
         self._require_initialised()
-        motion, time_us = self._now()
+        motion = self._output.state
         c, s, v = math.cos(motion.yaw), math.sin(motion.yaw), motion.speed
         half = motion.yaw / 2
         return Kinematics(
-            time_us,
+            self._output.time_us,
             (motion.north, motion.east, 0.0),
             (v * c, v * s, 0.0),
             (math.cos(half), 0.0, 0.0, math.sin(half)),
             motion.yaw,
-            (0.0, 0.0, float(self._kf.x[GYRO_BIAS])),
+            (0.0, 0.0, self._bias_g),
         )
 
     def status(self) -> EstimatorStatus:
         """ESTIMATOR_STATUS contents; raises ``RuntimeError`` before initialisation."""
         self._require_initialised()
-        motion, time_us = self._now()
-        P = self._covariance_now(motion, time_us)
+        P = self._covariance_now()
         return EstimatorStatus(
-            time_us=time_us,
+            time_us=self._output.time_us,
             flags=self._flags(),
             vel_ratio=max(self._gps_vel.test_ratio, self._odometry.test_ratio),
             pos_horiz_ratio=self._gps_pos.test_ratio,
@@ -535,17 +696,21 @@ class RoverEkf:
         kf = self._kf
         kf.x = state.astype(np.float64)
         kf.P = P.astype(np.float64)
-        self._horizon = _Motion(*kf.x[:4].tolist())
+        north, east, yaw, speed, self._bias_g, self._bias_a = kf.x.tolist()
         self._horizon_us = t
         self._last_imu_us = t
         self._imu_dt = 0.0
+        self._pending: deque[_Interval] = deque()
+        self._output = _OutputPredictor(
+            t, _Motion(north, east, yaw, speed), self.params.predict_interval_s
+        )
+        self._samples: list[tuple[int, float, float]] = []
         self._horizon_gyro = 0.0
         self._horizon_accel = 0.0
-        self._pending: deque[_ImuEntry] = deque()
         self._line: DelayLine[tuple[_Fusion, Any]] = DelayLine()
         self._batch.clear()
-        self._now_cache: tuple[tuple[int, int], tuple[_Motion, int]] | None = None
-        self._generation = 0
+        self._version += 1
+        self._corrected = False
         for source in (self._gps_pos, self._gps_vel, self._odometry):
             source.fused(t)
         self._initialised = True
@@ -556,95 +721,101 @@ class RoverEkf:
 
     # --- horizon ------------------------------------------------------------------------
 
-    def _step_noise(self, dt: float) -> Matrix:
-        key = round(dt * 1e6)
+    def _noise_diagonal(self, dt: float, span: float) -> list[float]:
+        """Process noise over ``span`` [s] of IMU samples ``dt`` [s] apart."""
+        p = self.params
+        return [
+            0.0,
+            0.0,
+            p.gyro_noise**2 * dt * span,
+            p.accel_noise**2 * dt * span,
+            p.gyro_bias_noise**2 * span,
+            p.accel_bias_noise**2 * span,
+        ]
+
+    def _noise_matrix(self, dt: float, span: float) -> Matrix:
+        """:meth:`_noise_diagonal` as a matrix, cached (IMU intervals and spans repeat)."""
+        key = (round(dt * 1e6), round(span * 1e6))
         Q = self._q_cache.get(key)
         if Q is None:
-            p = self.params
-            Q = np.diag(
-                [
-                    0.0,
-                    0.0,
-                    (p.gyro_noise * dt) ** 2,
-                    (p.accel_noise * dt) ** 2,
-                    p.gyro_bias_noise**2 * dt,
-                    p.accel_bias_noise**2 * dt,
-                ]
-            )
+            if len(self._q_cache) > 256:  # irregular IMU timing: keep the cache bounded
+                self._q_cache.clear()
+            Q = np.diag(self._noise_diagonal(dt, span))
             self._q_cache[key] = Q
         return Q
 
-    def _advance_horizon(self, t: int, dt: float, gyro: float, accel: float) -> None:
+    def _advance_horizon(self, interval: _Interval) -> None:
+        """Predict over one down-sampled interval, then fuse what is due at its end."""
         kf = self._kf
-        kf.Q = self._step_noise(dt)
-        kf.predict(u=(dt, gyro, accel))
+        t, span, _, _, samples = interval
+        self._interval = interval
+        self._imu_dt = span / len(samples)
+        kf.Q = self._noise_matrix(self._imu_dt, span)
+        kf.predict()
         self._horizon_us = t
-        self._horizon_gyro, self._horizon_accel = gyro, accel
-        self._imu_dt = dt
-        self._generation += 1
-        for t_meas, (fuse, data) in self._line.pop_due(t):
+        self._version += 1
+        self._output.advance()
+        # The interval's raw samples stay for the odometry and for carrying measurements
+        # back from the horizon.
+        self._samples = samples
+        _, self._horizon_gyro, self._horizon_accel = samples[-1]
+        pop = self._line.pop
+        while (due := pop(t)) is not None:
+            t_meas, (fuse, data) = due
             fuse(t_meas, (t_meas - t) * 1e-6, data)
-        self._flush()
+        if self._batch:
+            self._flush()
+        if self._corrected:
+            self._corrected = False
+            north, east, yaw, speed = self._kf.x[:4].tolist()
+            self._output.correct(t, north, east, yaw, speed)
 
-    def _propagate_horizon(self, u: tuple[float, float, float]) -> None:
-        """filterpy's ``predict_x``: integrate the motion and fill F for the step."""
-        dt, gyro, accel = u
+    def _propagate_horizon(self, _u: Any) -> None:
+        """filterpy's ``predict_x``: apply the down-sampled interval to the state (turn and
+        speed change corrected with the horizon's biases; position along the mid heading at
+        the mid speed) and fill F for it."""
+        _, span, turn, dspeed, _ = self._interval
         x = self._kf.x
-        bias_g, bias_a = float(x[GYRO_BIAS]), float(x[ACCEL_BIAS])
-        h = self._horizon
-        values = _transition_values(*h.step(gyro - bias_g, accel - bias_a, dt))
-        x[:4] = (h.north, h.east, h.yaw, h.speed)
-        self._kf.F.put(_F_INDEX, values)
+        north, east, yaw, speed, bias_g, bias_a = x.tolist()
+        turn -= bias_g * span
+        dspeed -= bias_a * span
+        mid_yaw = yaw + 0.5 * turn
+        mid_speed = speed + 0.5 * dspeed
+        x[:4] = (
+            north + mid_speed * math.cos(mid_yaw) * span,
+            east + mid_speed * math.sin(mid_yaw) * span,
+            wrap_pi(yaw + turn),
+            speed + dspeed,
+        )
+        self._kf.F.put(_F_INDEX, _transition_values(mid_yaw, mid_speed, span))
 
     def _flush(self) -> None:
         if self._batch.flush():
-            x = self._kf.x
-            x[YAW] = wrap_pi(float(x[YAW]))
             self._sync_horizon()
 
     def _sync_horizon(self) -> None:
-        """Copy the corrected state into the motion integrator."""
+        """The state was corrected: wrap the yaw, take the biases, correct the output."""
         x = self._kf.x
-        h = self._horizon
-        h.north, h.east, h.yaw, h.speed = x[:4].tolist()
-        self._generation += 1
+        x[YAW] = wrap_pi(x.item(YAW))
+        self._bias_g, self._bias_a = x.item(GYRO_BIAS), x.item(ACCEL_BIAS)
+        self._corrected = True
 
-    def _now(self) -> tuple[_Motion, int]:
-        """The horizon motion integrated over the buffered IMU samples to the newest one."""
-        key = (self._generation, len(self._pending))
-        if self._now_cache is not None and self._now_cache[0] == key:
-            return self._now_cache[1]
-        motion = self._horizon.copy()
-        x = self._kf.x
-        bias_g, bias_a = float(x[GYRO_BIAS]), float(x[ACCEL_BIAS])
-        for _, dt, gyro, accel in self._pending:
-            motion.step(gyro - bias_g, accel - bias_a, dt)
-        time_us = self._pending[-1][0] if self._pending else self._horizon_us
-        self._now_cache = (key, (motion, time_us))
-        return motion, time_us
-
-    def _covariance_now(self, motion: _Motion, time_us: int) -> Matrix:
-        """The horizon covariance carried to ``time_us`` by one first-order step."""
+    def _covariance_now(self) -> Matrix:
+        """The horizon covariance carried to the newest IMU sample by one first-order step
+        (computed once per IMU sample and horizon state: estimate() and status() share it)."""
+        out = self._output
+        key = (out.time_us, self._version)
+        cached = self._cov_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
         P: Matrix = self._kf.P
-        lead = (time_us - self._horizon_us) * 1e-6
-        if lead <= 0.0:
-            return P.copy()
-        F = np.eye(N_STATES)
-        F.put(_F_INDEX, _transition_values(motion.yaw, motion.speed, lead))
-        p = self.params
-        dt = self._imu_dt
-        Q = np.diag(
-            [
-                0.0,
-                0.0,
-                p.gyro_noise**2 * dt * lead,
-                p.accel_noise**2 * dt * lead,
-                p.gyro_bias_noise**2 * lead,
-                p.accel_bias_noise**2 * lead,
-            ]
-        )
-        result: Matrix = F @ P @ F.T + Q
-        return result
+        lead = (out.time_us - self._horizon_us) * 1e-6
+        if lead > 0.0:
+            F = np.eye(N_STATES)
+            F.put(_F_INDEX, _transition_values(out.state.yaw, out.state.speed, lead))
+            P = F @ P @ F.T + self._noise_matrix(self._imu_dt, lead)
+        self._cov_cache = (key, P)
+        return P
 
     def _queue(self, t_meas: int, fuse: _Fusion, data: Any) -> None:
         if not self._line.push(t_meas, (fuse, data), self._horizon_us):
@@ -656,51 +827,68 @@ class RoverEkf:
         speed, rate = data
         x = self._kf.x
         p = self.params
-        H = np.zeros((2, N_STATES))
-        H[0, SPEED] = 1.0
-        H[0, ACCEL_BIAS] = -lead
-        H[1, GYRO_BIAS] = -1.0
-        predicted_speed = float(x[SPEED]) + (self._horizon_accel - float(x[ACCEL_BIAS])) * lead
-        predicted_rate = self._horizon_gyro - float(x[GYRO_BIAS])
-        innovation = [speed - predicted_speed, rate - predicted_rate]
+        # The gyro sample the rate is compared with: the first at or after the measurement
+        # (the interval's samples are at most one prediction interval before the horizon).
+        gyro = self._horizon_gyro
+        for t_sample, g, _ in self._samples:
+            if t_sample >= t:
+                gyro = g
+                break
+        accel = self._horizon_accel
+        # Both rows over the same three states, so that the batch fuses them as a group.
+        speed_row = (_ODOMETRY_INDICES, (1.0, 0.0, -lead))
+        rate_row = (_ODOMETRY_INDICES, (0.0, -1.0, 0.0))
+        predicted_speed = x.item(SPEED) + (accel - x.item(ACCEL_BIAS)) * lead
+        predicted_rate = gyro - x.item(GYRO_BIAS)
+        innovation = (speed - predicted_speed, rate - predicted_rate)
         # The gyro sample in the prediction adds its own noise to the rate comparison.
-        noise = [p.odometry_speed_noise**2, p.odometry_rate_noise**2 + p.gyro_noise**2]
-        S = innovation_variances(H, self._kf.P, noise)
+        noise = (p.odometry_speed_noise**2, p.odometry_rate_noise**2 + p.gyro_noise**2)
+        P = self._kf.P
+        S = (
+            noise[0]
+            + P.item(SPEED, SPEED)
+            + lead * (lead * P.item(ACCEL_BIAS, ACCEL_BIAS) - 2.0 * P.item(SPEED, ACCEL_BIAS)),
+            noise[1] + P.item(GYRO_BIAS, GYRO_BIAS),
+        )
         if self._odometry.test(t, innovation, S):
             self._odometry.fused(t)
-            self._batch.add(H, innovation, noise)
+            self._batch.add(*speed_row, innovation[0], noise[0])
+            self._batch.add(*rate_row, innovation[1], noise[1])
 
     def _fuse_gps(self, t: int, lead: float, gps: GpsMeasurement) -> None:
         self._flush()
         x = self._kf.x
-        yaw, speed = float(x[YAW]), float(x[SPEED])
+        north, east, yaw, speed = x[:4].tolist()
         c, s = math.cos(yaw), math.sin(yaw)
-        H = np.zeros((4, N_STATES))
-        # The measurement describes ``lead`` (≤ 0, under one IMU period) before the horizon.
-        H[0, NORTH] = H[1, EAST] = 1.0
-        H[0, SPEED], H[0, YAW] = c * lead, -speed * s * lead
-        H[1, SPEED], H[1, YAW] = s * lead, speed * c * lead
-        H[2, SPEED], H[2, YAW] = c, -speed * s
-        H[3, SPEED], H[3, YAW] = s, speed * c
+        # The measurement describes ``lead`` (≤ 0, under one prediction interval) before
+        # the horizon: position carried back by the velocity, velocity by the acceleration
+        # and turn rate.
+        rows: list[tuple[tuple[int, ...], tuple[float, ...]]] = [
+            ((NORTH, SPEED, YAW), (1.0, c * lead, -speed * s * lead)),
+            ((EAST, SPEED, YAW), (1.0, s * lead, speed * c * lead)),
+            ((SPEED, YAW), (c, -speed * s)),
+            ((SPEED, YAW), (s, speed * c)),
+        ]
+        speed_then = speed + (self._horizon_accel - x.item(ACCEL_BIAS)) * lead
+        yaw_then = yaw + (self._horizon_gyro - x.item(GYRO_BIAS)) * lead
         predicted = [
-            float(x[NORTH]) + speed * c * lead,
-            float(x[EAST]) + speed * s * lead,
-            speed * c,
-            speed * s,
+            north + speed * c * lead,
+            east + speed * s * lead,
+            speed_then * math.cos(yaw_then),
+            speed_then * math.sin(yaw_then),
         ]
         measured = [*gps.position_ned[:2], *gps.velocity_ned[:2]]
         innovation = [m - q for m, q in zip(measured, predicted, strict=True)]
         noise = [gps.var_horizontal] * 2 + [gps.var_velocity] * 2
-        S = innovation_variances(H, self._kf.P, noise)
-        rows: list[int] = []
-        for source, axes in ((self._gps_pos, [0, 1]), (self._gps_vel, [2, 3])):
-            if source.test(t, [innovation[i] for i in axes], [S[i] for i in axes]):
+        P = self._kf.P
+        for source, axes in ((self._gps_pos, (0, 1)), (self._gps_vel, (2, 3))):
+            S = [innovation_variance(P, *rows[i], noise[i]) for i in axes]
+            if source.test(t, [innovation[i] for i in axes], S):
                 source.fused(t)
-                rows += axes
+                for i in axes:
+                    self._batch.add(*rows[i], innovation[i], noise[i])
             elif source.reset_due(t):
                 self._reset_to_gps(t, source, gps)
-        if rows:
-            self._batch.add(H[rows], [innovation[i] for i in rows], [noise[i] for i in rows])
 
     def _reset_to_gps(self, t: int, source: AidSource, gps: GpsMeasurement) -> None:
         """Reset what a steadily, consistently rejected GPS source measures to it."""
@@ -729,14 +917,16 @@ class RoverEkf:
         problem = check.precheck(field)
         if problem is None:
             x = self._kf.x
-            H = np.zeros((1, N_STATES))
-            H[0, YAW] = 1.0
-            noise = [self.params.heading_noise**2]
-            S = innovation_variances(H, self._kf.P, noise)
-            innovation = [wrap_pi(self._mag_heading(field) - float(x[YAW]))]
-            if self._heading.test(t, innovation, S):
+            noise = self.params.heading_noise**2
+            S = noise + self._kf.P.item(YAW, YAW)
+            # The heading ``lead`` before the horizon, by the turn rate.
+            yaw_then = x.item(YAW) + (self._horizon_gyro - x.item(GYRO_BIAS)) * lead
+            # The level heading atan2(−m_y, m_x) plus declination (_mag_heading, inlined).
+            heading = math.atan2(-field[1], field[0]) + self.params.mag_declination_rad
+            innovation = wrap_pi(heading - yaw_then)
+            if self._heading.test(t, (innovation,), (S,)):
                 self._heading.fused(t)
-                self._batch.add(H, innovation, noise)
+                self._batch.add((YAW,), (1.0,), innovation, noise)
             else:
                 problem = f"heading innovation test ratio {self._heading.test_ratio:.1f}"
         check.report(t, problem)
@@ -744,18 +934,21 @@ class RoverEkf:
     # --- health -------------------------------------------------------------------------
 
     def _flags(self) -> EstimatorFlags:
+        cached = self._flags_cache
+        if cached is not None and cached[0] == self._version:
+            return cached[1]
+        # Composed as a plain int: IntFlag operators cost a microsecond each.
         t = self._horizon_us
         noaid = self._noaid_us
-        flags = EstimatorFlags.ATTITUDE | EstimatorFlags.VELOCITY_VERT | EstimatorFlags.POS_VERT_ABS
+        flags = _ALWAYS
         relative = self._odometry.fused_within(t, noaid) or self._gps_vel.fused_within(t, noaid)
-        if relative or self._gps_pos.fused_within(t, noaid):
-            flags |= (
-                EstimatorFlags.VELOCITY_HORIZ
-                | EstimatorFlags.POS_HORIZ_REL
-                | EstimatorFlags.PRED_POS_HORIZ_REL
-            )
-        if self._gps_pos.fused_within(t, noaid):
-            flags |= EstimatorFlags.POS_HORIZ_ABS | EstimatorFlags.PRED_POS_HORIZ_ABS
+        absolute = self._gps_pos.fused_within(t, noaid)
+        if relative or absolute:
+            flags |= _HORIZONTAL_RELATIVE
+        if absolute:
+            flags |= _HORIZONTAL_ABSOLUTE
         if self._gps_pos.rejecting:
-            flags |= EstimatorFlags.GPS_GLITCH
-        return flags
+            flags |= _GPS_GLITCH
+        result = EstimatorFlags(flags)
+        self._flags_cache = (self._version, result)
+        return result

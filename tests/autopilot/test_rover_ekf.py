@@ -27,7 +27,7 @@ from sitl.sensors import (
     WheelEncoders,
 )
 from sitl.trajectory import DriveProfile, TruthTrack, rover_drive
-from tests.autopilot.test_copter_ekf import IMU, imu_noise_params
+from tests.autopilot.test_copter_ekf import IMU, count_predictions, imu_noise_params
 
 GEO = GeoReference()
 EVAL_US = 200_000
@@ -348,3 +348,14 @@ def test_rover_interface() -> None:
     assert estimate.position_ned.tolist() == [1.0, 2.0, 0.0]
     assert estimate.yaw == pytest.approx(4.0 - math.tau)
     assert estimate.velocity_ned[2] == 0.0 and estimate.healthy
+
+
+def test_rover_predicts_at_ekf2_predict_us(monkeypatch: pytest.MonkeyPatch) -> None:
+    """One prediction per EKF2_PREDICT_US (three 4 ms IMU samples), the output moving with
+    every IMU sample."""
+    calls = count_predictions(monkeypatch)
+    _, instants = drive(61, 11.0, every_us=4000)
+    seconds = (instants[-1].time_us - instants[0].time_us) * 1e-6
+    assert calls[0] / seconds == pytest.approx(250 / 3, rel=0.02)
+    assert np.all(np.diff([i.estimate.time_us for i in instants]) == 4000)
+    assert max(i.horizontal_error for i in between(instants, 5.0, 11.0)) < 0.25
