@@ -325,7 +325,7 @@ class SimulatedVehicle:
         if isinstance(self.physics, Multirotor):
             motors = self._motor_commands(intent, imu, dt)
             self.physics.set_motor_commands(motors)
-            self.throttle = float(motors.throttle.mean())
+            self.throttle = sum(motors.throttle.tolist()) / 4
         else:
             wheels = self._wheel_commands(intent, imu, dt)
             self.physics.set_wheel_commands(wheels)
