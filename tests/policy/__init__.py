@@ -1,0 +1,1 @@
+"""Tests of the TD3 agent and its replay buffer."""

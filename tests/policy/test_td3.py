@@ -1,0 +1,537 @@
+"""TD3: η-delayed updates counted exactly, target smoothing, exploration, timeouts, bitwise
+resume, and learning Pendulum."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+from torch import Tensor
+from torch.nn import functional
+
+from autopilot.params import ParamError
+from policy.presets import PRESETS, preset
+from policy.td3 import TD3, Actor, OrnsteinUhlenbeckNoise, TD3Config
+
+OBS_DIM = 5
+OBS_SPACE = spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
+# Asymmetric like the paper's aerial actions: forward speed 0..0.25 m/s, climb and yaw ±0.25.
+ACTION_SPACE = spaces.Box(
+    np.array([0.0, -0.25, -0.25], np.float32), np.array([0.25, 0.25, 0.25], np.float32)
+)
+SMALL = TD3Config(
+    hidden_sizes=(32, 32), batch_size=32, buffer_size=1000, start_steps=0, learning_starts=0
+)
+
+
+def agent(**changes: Any) -> TD3:
+    return TD3(OBS_SPACE, ACTION_SPACE, dataclasses.replace(SMALL, **changes))
+
+
+def fill(td3: TD3, n: int = 200, seed: int = 0) -> None:
+    """n random transitions with non-trivial rewards, some terminal, some truncated."""
+    rng = np.random.default_rng(seed)
+    td3.observe(
+        rng.uniform(-1, 1, (n, OBS_DIM)),
+        rng.uniform(ACTION_SPACE.low, ACTION_SPACE.high, (n, 3)),
+        rng.standard_normal(n),
+        rng.uniform(-1, 1, (n, OBS_DIM)),
+        rng.random(n) < 0.1,
+        rng.random(n) < 0.1,
+    )
+
+
+def tensors(module: torch.nn.Module, head: int | None = None) -> list[Tensor]:
+    """Copies of a module's parameters; of one critic head only with ``head``."""
+    return [(p if head is None else p[head]).detach().clone() for p in module.parameters()]
+
+
+def all_changed(before: list[Tensor], after: list[Tensor]) -> bool:
+    return all(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
+
+
+def none_changed(before: list[Tensor], after: list[Tensor]) -> bool:
+    return all(torch.equal(a, b) for a, b in zip(before, after, strict=True))
+
+
+# --- η-delayed updates --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("eta", [1, 2, 4, 8])
+def test_critics_move_every_step_actor_and_all_three_targets_only_every_eta_th(
+    eta: int,
+) -> None:
+    td3 = agent(policy_delay=eta)
+    fill(td3)
+    for step in range(1, 3 * eta + 2):
+        before = {
+            "q1": tensors(td3.critic, 0),
+            "q2": tensors(td3.critic, 1),
+            "actor": tensors(td3.actor),
+            "actor'": tensors(td3.actor_target),
+            "q1'": tensors(td3.critic_target, 0),
+            "q2'": tensors(td3.critic_target, 1),
+        }
+        metrics = td3.update(1)
+        after = {
+            "q1": tensors(td3.critic, 0),
+            "q2": tensors(td3.critic, 1),
+            "actor": tensors(td3.actor),
+            "actor'": tensors(td3.actor_target),
+            "q1'": tensors(td3.critic_target, 0),
+            "q2'": tensors(td3.critic_target, 1),
+        }
+        assert all_changed(before["q1"], after["q1"]), step
+        assert all_changed(before["q2"], after["q2"]), step
+        delayed = ("actor", "actor'", "q1'", "q2'")
+        if step % eta == 0:
+            assert all(all_changed(before[k], after[k]) for k in delayed), step
+            assert "actor_loss" in metrics
+        else:
+            assert all(none_changed(before[k], after[k]) for k in delayed), step
+            assert "actor_loss" not in metrics
+        assert math.isfinite(metrics["critic_loss"])
+        assert td3.learning_steps == step
+        assert td3.actor_updates == step // eta
+    critic_steps = [int(s["step"]) for s in td3.critic_optimizer.state.values()]
+    actor_steps = [int(s["step"]) for s in td3.actor_optimizer.state.values()]
+    assert set(critic_steps) == {3 * eta + 1}
+    assert set(actor_steps) == {(3 * eta + 1) // eta}
+
+
+def test_the_delay_counts_across_update_calls() -> None:
+    td3 = agent(policy_delay=4)
+    fill(td3)
+    for n in (3, 2, 7):
+        td3.update(n)
+    assert (td3.learning_steps, td3.actor_updates) == (12, 3)
+
+
+def test_soft_update_moves_targets_by_tau() -> None:
+    td3 = agent(policy_delay=1, tau=0.1)
+    fill(td3)
+    targets = tensors(td3.actor_target) + tensors(td3.critic_target)
+    td3.update(1)
+    online = tensors(td3.actor) + tensors(td3.critic)
+    moved = tensors(td3.actor_target) + tensors(td3.critic_target)
+    for old, new, theta in zip(targets, moved, online, strict=True):
+        torch.testing.assert_close(new, 0.9 * old + 0.1 * theta)
+
+
+def test_the_actor_loss_leaves_the_critic_weights_alone_and_q1_frozen_is_q1() -> None:
+    td3 = agent()
+    x = torch.randn(16, OBS_DIM + 3, requires_grad=True)
+    q1 = td3.critic.q1_frozen(x)
+    torch.testing.assert_close(q1, td3.critic(x)[0])
+    q1.sum().backward()
+    assert all(p.grad is None for p in td3.critic.parameters())
+    reference = x.detach().clone().requires_grad_(True)
+    td3.critic(reference)[0].sum().backward()
+    assert x.grad is not None
+    torch.testing.assert_close(x.grad, reference.grad)
+
+
+# --- Targets ------------------------------------------------------------------------------
+
+
+def test_smoothing_noise_is_clipped_to_noise_clip() -> None:
+    td3 = agent(policy_noise=1e7, noise_clip=0.3)
+    next_obs = torch.rand(4096, OBS_DIM) * 2 - 1
+    deviation = td3.target_actions(next_obs) - td3.actor_target(next_obs).detach()
+    assert deviation.abs().max() <= 0.3 + 1e-6
+    interior = td3.actor_target(next_obs).detach().abs() <= 0.7  # no bound within reach
+    assert torch.allclose(deviation[interior].abs(), torch.tensor(0.3))  # saturated: clipped
+
+
+def test_smoothing_noise_has_policy_noise_std_when_unclipped() -> None:
+    td3 = agent(policy_noise=0.05, noise_clip=10.0)
+    next_obs = torch.rand(20000, OBS_DIM) * 2 - 1
+    mu = td3.actor_target(next_obs).detach()
+    deviation = td3.target_actions(next_obs) - mu
+    assert float(deviation[mu.abs() < 0.7].std()) == pytest.approx(0.05, rel=0.05)
+
+
+def test_target_actions_stay_inside_the_action_bounds() -> None:
+    td3 = agent(policy_noise=1e3, noise_clip=1e3)
+    next_obs = torch.rand(4096, OBS_DIM) * 2 - 1
+    target = td3.target_actions(next_obs)
+    assert target.min() == -1.0 and target.max() == 1.0  # the noise does reach the bounds
+    env_units = td3.actor.to_env(target)
+    low, high = torch.from_numpy(ACTION_SPACE.low), torch.from_numpy(ACTION_SPACE.high)
+    assert bool(((env_units >= low) & (env_units <= high)).all())
+    assert torch.equal(env_units.amin(0), low) and torch.equal(env_units.amax(0), high)
+
+
+def test_td_target_is_reward_plus_discounted_min_of_the_target_critics() -> None:
+    td3 = agent(policy_noise=0.0, gamma=0.9)
+    next_obs = torch.rand(64, OBS_DIM) * 2 - 1
+    rewards, dones = torch.randn(64), (torch.rand(64) < 0.5).float()
+    with torch.no_grad():
+        a = td3.actor_target(next_obs)
+        q = td3.critic_target(torch.cat((next_obs, a), 1))
+    expected = rewards + 0.9 * (1 - dones) * torch.minimum(q[0], q[1])
+    torch.testing.assert_close(td3.td_target(rewards, next_obs, dones), expected)
+
+
+@pytest.mark.parametrize("loss", ["mse", "huber"])
+def test_critic_loss_is_the_sum_over_both_critics(loss: str) -> None:
+    td3 = agent(policy_noise=0.0, batch_size=8, loss=loss)
+    td3.observe(np.zeros(OBS_DIM), ACTION_SPACE.high, 50.0, np.ones(OBS_DIM), False, False)
+    batch = td3.replay.sample()  # the one transition, 8 times
+    with torch.no_grad():
+        q = td3.critic(torch.cat((batch.obs, batch.actions), 1))[:, 0]
+        y = td3.td_target(batch.rewards, batch.next_obs, batch.dones)[0]
+    ell = functional.mse_loss if loss == "mse" else functional.huber_loss
+    expected = sum(float(ell(q[i], y)) for i in range(2))
+    assert td3.update(1)["critic_loss"] == pytest.approx(expected, rel=1e-5)
+
+
+# --- Timeouts -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("terminal_on_timeout", "terminated", "truncated", "stored_done"),
+    [
+        (False, False, True, 0.0),
+        (True, False, True, 1.0),
+        (False, True, False, 1.0),
+        (True, True, False, 1.0),
+        (False, False, False, 0.0),
+        (True, False, False, 0.0),
+    ],
+)
+def test_timeouts_bootstrap_unless_treated_as_terminal(
+    terminal_on_timeout: bool, terminated: bool, truncated: bool, stored_done: float
+) -> None:
+    td3 = agent(terminal_on_timeout=terminal_on_timeout, policy_noise=0.0)
+    td3.observe(np.zeros(OBS_DIM), ACTION_SPACE.low, -10.0, np.ones(OBS_DIM), terminated, truncated)
+    assert td3.replay.state_dict()["storage"]["dones"].tolist() == [stored_done]
+    batch = td3.replay.sample()
+    target = td3.td_target(batch.rewards, batch.next_obs, batch.dones)
+    if stored_done:
+        assert torch.equal(target, torch.full_like(target, -10.0))
+    else:
+        assert not torch.equal(target, torch.full_like(target, -10.0))
+
+
+# --- Acting -------------------------------------------------------------------------------
+
+
+def test_random_actions_during_start_steps_cover_the_bounds_and_are_seeded() -> None:
+    def actions(seed: int) -> np.ndarray:
+        td3 = agent(start_steps=10_000, seed=seed)
+        return np.stack([td3.act(np.zeros(OBS_DIM), explore=True) for _ in range(3000)])
+
+    a = actions(1)
+    assert a.shape == (3000, 3) and a.dtype == np.float32
+    assert np.all(a >= ACTION_SPACE.low) and np.all(a <= ACTION_SPACE.high)
+    span = ACTION_SPACE.high - ACTION_SPACE.low
+    assert np.allclose(a.min(0), ACTION_SPACE.low, atol=0.01 * span)
+    assert np.allclose(a.max(0), ACTION_SPACE.high, atol=0.01 * span)
+    assert np.allclose(a.mean(0), (ACTION_SPACE.low + ACTION_SPACE.high) / 2, atol=0.03 * span)
+    assert np.array_equal(a, actions(1))
+    assert not np.array_equal(a, actions(2))
+
+
+def test_after_start_steps_actions_are_the_policy_plus_noise() -> None:
+    td3 = agent(start_steps=5, exploration_sigma=0.0)
+    obs = np.random.default_rng(0).uniform(-1, 1, (8, OBS_DIM))
+    random_phase = td3.act(obs, explore=True)
+    assert not np.array_equal(random_phase, td3.act(obs, explore=False))
+    fill(td3, 5)
+    assert np.array_equal(td3.act(obs, explore=True), td3.act(obs, explore=False))
+
+
+def test_act_takes_one_observation_or_a_batch_and_stays_in_bounds() -> None:
+    td3 = agent(exploration_sigma=5.0)
+    obs = np.random.default_rng(0).uniform(-1, 1, (64, OBS_DIM))
+    single = td3.act(obs[0], explore=False)
+    batch = td3.act(obs, explore=False)
+    assert single.shape == (3,) and batch.shape == (64, 3)
+    np.testing.assert_allclose(single, batch[0], rtol=1e-6)
+    noisy = td3.act(obs, explore=True)
+    assert np.all(noisy >= ACTION_SPACE.low) and np.all(noisy <= ACTION_SPACE.high)
+    assert np.any(noisy == ACTION_SPACE.low) and np.any(noisy == ACTION_SPACE.high)
+
+
+def exploration_noise(td3: TD3, steps: int) -> np.ndarray:
+    """ε per step (one environment), from explore − greedy with the policy near 0."""
+    obs = np.zeros(OBS_DIM)
+    greedy = td3.actor(torch.zeros(1, OBS_DIM)).detach().numpy()[0]
+    half_range = (ACTION_SPACE.high - ACTION_SPACE.low) / 2
+    centre = (ACTION_SPACE.high + ACTION_SPACE.low) / 2
+    noisy = np.stack([td3.act(obs, explore=True) for _ in range(steps)])
+    return (noisy - centre) / half_range - greedy
+
+
+def lag_correlation(x: np.ndarray, lag: int) -> float:
+    return float(np.mean([np.corrcoef(x[:-lag, i], x[lag:, i])[0, 1] for i in range(x.shape[1])]))
+
+
+def test_ou_exploration_is_correlated_with_the_declared_theta_and_sigma() -> None:
+    theta, sigma = 0.15, 0.05  # stationary std 0.095: far from the ±1 clip
+    td3 = agent(exploration_noise="ou", ou_theta=theta, exploration_sigma=sigma)
+    noise = exploration_noise(td3, 40_000)[500:]  # after the start from 0
+    stationary = sigma / math.sqrt(theta * (2 - theta))
+    assert noise.std(0) == pytest.approx(np.full(3, stationary), rel=0.1)
+    assert noise.mean(0) == pytest.approx(np.zeros(3), abs=0.2 * stationary)
+    for lag in (1, 2, 5):
+        assert lag_correlation(noise, lag) == pytest.approx((1 - theta) ** lag, abs=0.03)
+
+
+def test_gaussian_exploration_is_white_with_its_sigma() -> None:
+    td3 = agent(exploration_noise="gaussian", exploration_sigma=0.1)
+    noise = exploration_noise(td3, 20_000)
+    assert noise.std(0) == pytest.approx(np.full(3, 0.1), rel=0.05)
+    assert abs(lag_correlation(noise, 1)) < 0.03
+
+
+def test_ou_noise_restarts_at_zero_where_an_episode_ended() -> None:
+    ou = OrnsteinUhlenbeckNoise(2, theta=0.15, rng=np.random.default_rng(0))
+    x = ou.sample(3, sigma=0.3)
+    assert np.all(x != 0)
+    ou.reset(np.array([False, True, False]))
+    after = ou.sample(3, sigma=0.0)
+    np.testing.assert_allclose(after[1], 0.0)
+    np.testing.assert_allclose(after[[0, 2]], 0.85 * x[[0, 2]])
+
+
+def test_observe_resets_the_noise_of_finished_episodes() -> None:
+    td3 = agent(exploration_noise="ou", exploration_sigma=0.3)
+    obs = np.zeros((2, OBS_DIM))
+    for _ in range(20):
+        td3.act(obs, explore=True)
+    fill_one = (obs, td3.act(obs, explore=False), np.zeros(2), obs)
+    td3.observe(*fill_one, np.array([True, False]), np.array([False, False]))
+    state = td3.noise.state_dict()["x"]
+    assert torch.all(state[0] == 0) and torch.all(state[1] != 0)
+
+
+def test_sigma_decays_linearly_then_holds() -> None:
+    td3 = agent(
+        exploration_noise="ou",
+        exploration_sigma=0.71,
+        exploration_sigma_final=0.2,
+        exploration_sigma_decay_steps=1000,
+    )
+    sigmas = []
+    for steps in (0, 500, 1000, 3000):
+        td3.env_steps = steps
+        sigmas.append(td3.exploration_sigma)
+    assert sigmas == pytest.approx([0.71, 0.455, 0.2, 0.2])
+    assert agent(exploration_sigma=0.3).exploration_sigma == 0.3
+
+
+def test_actions_map_to_the_bounds_and_back() -> None:
+    td3 = agent()
+    normalised = torch.tensor([[-1.0, -1.0, -1.0], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    env_units = td3.actor.to_env(normalised)
+    torch.testing.assert_close(
+        env_units, torch.tensor([[0.0, -0.25, -0.25], [0.125, 0.0, 0.0], [0.25, 0.25, 0.25]])
+    )
+    torch.testing.assert_close(td3.actor.from_env(env_units), normalised)
+
+
+# --- Seeding, saving and resuming ---------------------------------------------------------
+
+
+def test_same_seed_same_agent_other_seed_other_agent() -> None:
+    def trained(seed: int) -> list[Tensor]:
+        td3 = agent(seed=seed)
+        fill(td3)
+        td3.update(10)
+        return tensors(td3.actor) + tensors(td3.critic)
+
+    assert none_changed(trained(3), trained(3))
+    assert all_changed(trained(3), trained(4))
+
+
+def test_the_global_random_generators_are_left_alone() -> None:
+    torch_state, numpy_state = torch.random.get_rng_state(), np.random.get_state()
+    td3 = agent(start_steps=3, exploration_noise="ou")
+    fill(td3, 50)
+    td3.act(np.zeros(OBS_DIM), explore=True)
+    td3.update(4)
+    next_draws = torch.rand(4), np.random.random(4)
+    torch.random.set_rng_state(torch_state)
+    np.random.set_state(numpy_state)
+    assert torch.equal(next_draws[0], torch.rand(4))
+    assert np.array_equal(next_draws[1], np.random.random(4))
+
+
+def leaves(td3: TD3) -> list[tuple[str, object]]:
+    """Every leaf of the agent's state (tensors, numbers, generator states), with its path."""
+    out: list[tuple[str, object]] = []
+
+    def walk(path: str, x: object) -> None:
+        if isinstance(x, dict):
+            for k in sorted(x, key=str):
+                walk(f"{path}/{k}", x[k])
+        elif isinstance(x, list | tuple):
+            for i, v in enumerate(x):
+                walk(f"{path}/{i}", v)
+        else:
+            out.append((path, x))
+
+    walk("", td3.state_dict())
+    return out
+
+
+def same(a: object, b: object) -> bool:
+    if isinstance(a, Tensor) and isinstance(b, Tensor):
+        return a.dtype == b.dtype and torch.equal(a, b)
+    return type(a) is type(b) and a == b
+
+
+def test_state_dict_round_trip_resumes_bitwise() -> None:
+    config = TD3Config(
+        hidden_sizes=(16, 16),
+        batch_size=32,
+        buffer_size=5000,
+        start_steps=150,
+        learning_starts=100,
+        policy_delay=4,
+        exploration_noise="ou",
+        exploration_sigma=0.5,
+        exploration_sigma_final=0.1,
+        exploration_sigma_decay_steps=800,
+        loss="huber",
+        seed=11,
+    )
+    env = gym.make("Pendulum-v1", max_episode_steps=60)  # timeouts within the run
+    original = TD3(env.observation_space, env.action_space, config)
+    original.learn(env, 300, seed=0)
+    file = io.BytesIO()
+    torch.save(original.state_dict(), file)
+    original.learn(env, 100, seed=1)
+
+    file.seek(0)
+    resumed = TD3(env.observation_space, env.action_space, config)
+    resumed.load_state_dict(torch.load(file, weights_only=True))
+    returns = resumed.learn(gym.make("Pendulum-v1", max_episode_steps=60), 100, seed=1)
+
+    assert len(returns) == 1
+    assert (resumed.env_steps, resumed.learning_steps, resumed.actor_updates) == (400, 301, 75)
+    mine, theirs = leaves(original), leaves(resumed)
+    assert [path for path, _ in mine] == [path for path, _ in theirs]
+    assert sum(isinstance(x, Tensor) for _, x in mine) > 30
+    differing = [path for (path, a), (_, b) in zip(mine, theirs, strict=True) if not same(a, b)]
+    assert differing == []
+    # ... and that is a real check: an agent that did not load its state differs.
+    fresh = TD3(env.observation_space, env.action_space, config)
+    fresh.learn(gym.make("Pendulum-v1", max_episode_steps=60), 100, seed=1)
+    assert not torch.equal(tensors(fresh.actor)[0], tensors(resumed.actor)[0])
+
+
+def test_loading_a_state_saved_with_another_configuration_is_refused() -> None:
+    state = agent(policy_delay=2).state_dict()
+    with pytest.raises(ValueError, match="policy_delay"):
+        agent(policy_delay=8).load_state_dict(state)
+
+
+def test_the_exported_actor_rebuilds_and_acts_like_the_agent() -> None:
+    td3 = agent(hidden_sizes=(8, 16, 4))
+    fill(td3)
+    td3.update(6)
+    actor = Actor.from_state_dict(td3.actor_state())
+    obs = np.random.default_rng(1).uniform(-1, 1, (10, OBS_DIM)).astype(np.float32)
+    with torch.no_grad():
+        exported = actor.to_env(actor(torch.from_numpy(obs))).numpy()
+    np.testing.assert_array_equal(exported, td3.act(obs, explore=False))
+
+
+def test_invalid_configurations_and_spaces_are_refused() -> None:
+    with pytest.raises(ParamError, match="gamma"):
+        TD3Config(gamma=1.5)
+    with pytest.raises(ParamError, match="policy_delay"):
+        TD3Config(policy_delay=0)
+    with pytest.raises(ValueError, match="exploration_noise"):
+        TD3Config(exploration_noise="pink")
+    with pytest.raises(ValueError, match="loss"):
+        TD3Config(loss="l1")
+    with pytest.raises(ValueError, match="decay_steps"):
+        TD3Config(exploration_sigma_final=0.2)
+    with pytest.raises(ValueError, match="low < high"):
+        TD3(OBS_SPACE, spaces.Box(np.zeros(2, np.float32), np.array([1.0, 0.0], np.float32)))
+    with pytest.raises(ValueError, match="finite"):
+        TD3(OBS_SPACE, spaces.Box(-np.inf, np.inf, (2,), np.float32))
+    with pytest.raises(ValueError, match="1-D Boxes"):
+        TD3(OBS_SPACE, spaces.Discrete(3))
+
+
+# --- Presets ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_presets_set_their_tabled_values_and_leave_eta_to_the_caller(name: str) -> None:
+    config = preset(name, 8, seed=3, buffer_size=100)
+    assert (config.policy_delay, config.seed, config.buffer_size) == (8, 3, 100)
+    for field, entry in PRESETS[name].items():
+        assert entry.source
+        if field != "buffer_size":
+            assert getattr(config, field) == entry.value, field
+    # The paper's aerial sizes: 26-D state, forward speed, climb rate, Δyaw.
+    td3 = TD3(spaces.Box(-1.0, 1.0, (26,), np.float32), ACTION_SPACE, config)
+    assert td3.act(np.zeros(26), explore=True).shape == (3,)
+
+
+def test_the_paper_presets_differ_where_the_authors_code_does() -> None:
+    aerial, terrestrial = preset("aerial", 4), preset("terrestrial", 4)
+    assert (aerial.hidden_sizes, terrestrial.hidden_sizes) == ((512, 512), (400, 300))
+    assert (aerial.exploration_noise, terrestrial.exploration_noise) == ("ou", "gaussian")
+    assert (aerial.loss, terrestrial.loss) == ("huber", "mse")
+    with pytest.raises(KeyError, match="presets"):
+        preset("submarine", 2)
+
+
+# --- Learning -----------------------------------------------------------------------------
+
+
+def evaluate(td3: TD3, episodes: int) -> float:
+    env = gym.make("Pendulum-v1")
+    returns = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=10_000 + episode)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(td3.act(obs, explore=False))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    return float(np.mean(returns))
+
+
+@pytest.mark.slow
+def test_td3_swings_up_and_balances_pendulum() -> None:
+    # A random policy scores about −1200 and a policy that never swings up about −900;
+    # better than −300 on average means swinging up and balancing from most starts.
+    env = gym.make("Pendulum-v1")
+    config = TD3Config(
+        hidden_sizes=(64, 64),
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+        batch_size=128,
+        buffer_size=12_000,
+        gamma=0.98,
+        start_steps=1000,
+        learning_starts=1000,
+        seed=0,
+    )
+    td3 = TD3(env.observation_space, env.action_space, config)
+    before = evaluate(td3, 5)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small networks: one thread is fastest
+    try:
+        td3.learn(env, 12_000, seed=0)
+    finally:
+        torch.set_num_threads(threads)
+    after = evaluate(td3, 10)
+    assert before < -600
+    assert after > -300
