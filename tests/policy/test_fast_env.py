@@ -1,0 +1,179 @@
+"""The fast batched env and the single-env Gymnasium classes built on it."""
+
+from __future__ import annotations
+
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import policy  # noqa: F401  (registers the envs)
+from policy.envs import AerialNavEnv, TerrestrialNavEnv
+from policy.fast_env import AERIAL_MODEL, FastNavVectorEnv
+from policy.identify import fit_first_order, identify_copter
+from policy.tasks import AERIAL, TERRESTRIAL, Outcome, Robot
+
+ENVS = [AerialNavEnv, TerrestrialNavEnv]
+
+
+@pytest.mark.parametrize("cls", ENVS)
+def test_env_checkers(cls: type[AerialNavEnv] | type[TerrestrialNavEnv]) -> None:
+    gym_check_env(cls(), skip_render_check=True)
+    sb3_check_env(cls(), warn=False)
+
+
+def test_registered_and_full_not_yet() -> None:
+    env = gym.make("navstack/TerrestrialNav-v0", world="terrestrial-unknown")
+    assert env.observation_space.shape == (14,)
+    assert gym.make("navstack/AerialNav-v0").observation_space.shape == (26,)
+    with pytest.raises(NotImplementedError, match="fidelity='full'"):
+        AerialNavEnv(fidelity="full")
+    with pytest.raises(ValueError, match="not aerial"):
+        AerialNavEnv(world="terrestrial-train")
+
+
+def _rollout(env: AerialNavEnv | TerrestrialNavEnv, seed: int, steps: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(99)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for _ in range(steps):
+        action = rng.uniform(*env.task.action_bounds()).astype(np.float32)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        out += [obs, np.array([reward, terminated, truncated])]
+        if terminated or truncated:
+            obs, _ = env.reset()
+            out.append(obs)
+    return out
+
+
+@pytest.mark.parametrize("cls", ENVS)
+def test_same_seed_same_episodes(cls: type[AerialNavEnv] | type[TerrestrialNavEnv]) -> None:
+    a, b = _rollout(cls(), 5, 300), _rollout(cls(), 5, 300)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    c = _rollout(cls(), 6, 300)
+    assert not np.array_equal(a[0], c[0])
+
+
+@pytest.mark.parametrize("robot", ["aerial", "terrestrial"])
+def test_vector_equals_single_envs(robot: Robot) -> None:
+    n, seed, steps = 4, 10, 300
+    vec = FastNavVectorEnv(robot, n)
+    cls = AerialNavEnv if robot == "aerial" else TerrestrialNavEnv
+    singles = [cls() for _ in range(n)]
+    obs, _ = vec.reset(seed=seed)
+    for i, env in enumerate(singles):
+        np.testing.assert_array_equal(obs[i], env.reset(seed=seed + i)[0])
+    rng = np.random.default_rng(1)
+    low, high = vec.spec_task.action_bounds()
+    done_last = np.zeros(n, dtype=bool)
+    endings = 0
+    for _ in range(steps):
+        actions = rng.uniform(low, high, size=(n, len(low))).astype(np.float32)
+        obs, reward, term, trunc, _ = vec.step(actions)
+        for i, env in enumerate(singles):
+            if done_last[i]:  # NEXT_STEP autoreset: this step resets env i
+                o, r, te, tr = env.reset()[0], 0.0, False, False
+            else:
+                o, r, te, tr, _ = env.step(actions[i])
+            np.testing.assert_array_equal(obs[i], o)
+            assert (reward[i], term[i], trunc[i]) == (r, te, tr)
+        done_last = term | trunc
+        endings += int(done_last.sum())
+    assert endings >= 2, "the rollout should cross episode boundaries"
+
+
+def _crafted(cls: type[AerialNavEnv] | type[TerrestrialNavEnv]) -> AerialNavEnv | TerrestrialNavEnv:
+    env = cls()
+    env.reset(seed=0)
+    core = env.core
+    core.position[0] = [0.0, 0.0, -2.0 if cls is AerialNavEnv else 0.0]
+    core.goal[0] = [-1.5 if cls is AerialNavEnv else -0.9, 0.0, core.position[0, 2]]
+    core.yaw[0] = np.pi  # facing the goal, due south
+    return env
+
+
+def _step(
+    env: AerialNavEnv | TerrestrialNavEnv, action: list[float]
+) -> tuple[float, bool, bool, Outcome]:
+    _, r, te, tr, info = env.step(np.array(action, dtype=np.float32))
+    return r, te, tr, info["outcome"]
+
+
+@pytest.mark.parametrize("cls", ENVS)
+def test_env_branches(cls: type[AerialNavEnv] | type[TerrestrialNavEnv]) -> None:
+    spec = AERIAL if cls is AerialNavEnv else TERRESTRIAL
+    idle = [0.0] * spec.action_dim
+    env = _crafted(cls)
+    assert _step(env, idle) == (0.0, False, False, Outcome.NONE)
+    env.core.goal[0] = env.core.position[0] + [0.1, 0.0, 0.0]
+    assert _step(env, idle) == (spec.success_reward, True, False, Outcome.SUCCESS)
+    env = _crafted(cls)
+    env.core.steps[0] = spec.max_steps - 1
+    assert _step(env, idle) == (spec.failure_reward, False, True, Outcome.TIMEOUT)
+    # Facing a wall from close up: the LIDAR sees it first.
+    env = _crafted(cls)
+    half = env.core.world.half_size
+    env.core.position[0, :2] = [half - spec.lidar_collision_m + 0.05, 0.0]
+    env.core.yaw[0] = 0.0
+    assert _step(env, idle) == (spec.failure_reward, True, False, Outcome.COLLISION)
+
+
+def test_contact_in_lidar_blind_sector() -> None:
+    """Contact ends the episode even where no beam sees it: the aerial LIDAR's 90° gap
+    behind, with a cylinder (r 0.6 m at (2, 2)) 0.25 m from the body centre."""
+    env = _crafted(AerialNavEnv)
+    env.core.position[0, :2] = [2.85, 2.0]
+    env.core.yaw[0] = 0.0  # facing north, the cylinder due south
+    ranges = env.core.sense()[1]["ranges_m"]
+    assert ranges.min() >= AERIAL.lidar_collision_m
+    assert _step(env, [0.0, 0.0, 0.0]) == (-20.0, True, False, Outcome.COLLISION)
+
+
+def test_aerial_altitude_limits() -> None:
+    for z, climb in ((-0.11, -0.25), (-4.79, 0.25)):
+        env = _crafted(AerialNavEnv)
+        env.core.position[0, 2] = env.core.goal[0, 2] = z
+        env.core.climb[0] = climb
+        assert _step(env, [0.0, climb, 0.0]) == (-20.0, True, False, Outcome.COLLISION)
+
+
+def test_vehicle_tracks_commands() -> None:
+    env = _crafted(TerrestrialNavEnv)
+    for _ in range(20):
+        env.step(np.array([0.2, 0.1], dtype=np.float32))
+    assert env.core.speed[0] == pytest.approx(0.2, rel=1e-3)
+    assert env.core.yaw_rate[0] == pytest.approx(0.1, rel=1e-3)
+    with pytest.raises(ValueError, match="non-finite"):
+        env.step(np.array([np.nan, 0.0], dtype=np.float32))
+
+
+def test_throughput() -> None:
+    lines = []
+    robots: tuple[Robot, ...] = ("aerial", "terrestrial")
+    for robot in robots:
+        for n in (1, 64, 256):
+            vec = FastNavVectorEnv(robot, n)
+            vec.reset(seed=0)
+            actions = np.tile(vec.spec_task.action_bounds()[1], (n, 1)).astype(np.float32)
+            steps = 200 if n == 1 else 40
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                vec.step(actions)
+            rate = n * steps / (time.perf_counter() - t0)
+            lines.append(f"{robot:11s} N={n:3d}: {rate:9.0f} env-steps/s")
+    print("\nfast env throughput\n" + "\n".join(lines))
+
+
+def test_first_order_fit_recovers_tau() -> None:
+    t = np.arange(1, 151, dtype=np.float64) * 0.02
+    y: np.ndarray = 0.1 + (1.0 - 0.1) * (1.0 - np.exp(-t / 0.35))
+    assert fit_first_order(t, y, 0.1, 1.0) == pytest.approx(0.35, abs=0.006)
+
+
+def test_aerial_defaults_match_identification() -> None:
+    fitted = identify_copter(seed=1)
+    for name in ("tau_speed_s", "tau_climb_s", "tau_yaw_rate_s"):
+        assert getattr(fitted, name) == pytest.approx(getattr(AERIAL_MODEL, name), abs=0.01)
