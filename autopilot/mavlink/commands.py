@@ -21,7 +21,8 @@ Dispatch, after PX4's commander and navigator:
   21196 forces (arm past the pre-arm checks, disarm in the air).
 - MAV_CMD_NAV_TAKEOFF: param7 is the target altitude AMSL for COMMAND_LONG (PX4's
   FlightTaskTakeoff: "for command long without frame the takeoff altitude is currently
-  AMSL"), or in COMMAND_INT's frame; NaN climbs to MIS_TAKEOFF_ALT. Param4 (yaw) is
+  AMSL"), or in COMMAND_INT's frame; NaN, or an altitude below MIS_TAKEOFF_ALT above
+  home, climbs to MIS_TAKEOFF_ALT, as PX4 raises a too-low takeoff altitude. Param4 (yaw) is
   ignored as current PX4 ignores it for a takeoff; a latitude/longitude is DENIED (the
   copter climbs where it is).
 - MAV_CMD_NAV_LAND (land here: a position or yaw is DENIED), MAV_CMD_NAV_RETURN_TO_LAUNCH.
@@ -271,6 +272,10 @@ class CommandProtocol:
         home = self.commander.home_ned
         if not math.isnan(alt) and home is not None:
             altitude = alt - (self.geo.alt_m - float(home[2]))
+            # PX4 raises a takeoff altitude below the minimum (as a ground station that
+            # sends a relative height where AMSL is meant asks for) to MIS_TAKEOFF_ALT.
+            if altitude < self.commander.navigator.takeoff_altitude_m:
+                altitude = math.nan
         return _verdict(self.commander.takeoff(altitude))
 
     def _land(self, cmd: Command, extra: list[Message]) -> Verdict:

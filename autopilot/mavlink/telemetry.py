@@ -600,12 +600,20 @@ class Telemetry:
 
     def home_position(self) -> Message | None:
         """HOME_POSITION: ``latitude``/``longitude`` [degE7], ``altitude`` AMSL [mm] and
-        local ``x``/``y``/``z`` [m] of the commander's home (set at arming); ``None`` before
-        there is one. ``q`` (1, 0, 0, 0) and the approach vector 0: navstack records neither
-        a takeoff heading nor an approach."""
+        local ``x``/``y``/``z`` [m] of the commander's home (set at arming). Before the
+        first arming, where the vehicle stands (the home arming will set) once the estimate
+        has a GPS-aided position, as PX4 publishes a home before arming (MAVSDK's
+        ``health.is_home_position_ok`` waits for it); ``None`` until then. ``q`` (1, 0, 0, 0)
+        and the approach vector 0: navstack records neither a takeoff heading nor an
+        approach."""
         home = self.source.commander.home_ned
         if home is None:
-            return None
+            status, estimate = self._status(), self._estimate()
+            if status is None or estimate is None:
+                return None
+            if not status.flags & EstimatorFlags.POS_HORIZ_ABS:
+                return None
+            home = np.asarray(estimate.position_ned, dtype=np.float64)
         lat, lon, alt = self._geo.to_geodetic(home)
         x, y, z = _floats(home)
         return mavlink.MAVLink_home_position_message(

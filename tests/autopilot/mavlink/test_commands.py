@@ -169,6 +169,18 @@ def test_takeoff_altitude_is_amsl_as_px4_reads_it(vehicle: Vehicle) -> None:
     assert setpoint.position_ned[2] == pytest.approx(-10.0)
 
 
+def test_a_takeoff_altitude_below_the_minimum_is_raised(vehicle: Vehicle) -> None:
+    """MAVProxy's `takeoff 2` sends 2 m where PX4 reads AMSL: PX4 climbs to
+    MIS_TAKEOFF_ALT instead of refusing."""
+    vehicle.commander.arm()
+    replies = vehicle.long(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, 2.0)
+    assert result(replies) == ACCEPTED
+    setpoint = vehicle.commander.update(nav(100)).setpoint
+    assert setpoint is not None and setpoint.position_ned is not None
+    minimum = vehicle.commander.navigator.takeoff_altitude_m
+    assert setpoint.position_ned[2] == pytest.approx(-minimum)
+
+
 def test_takeoff_to_a_position_is_denied(vehicle: Vehicle) -> None:
     vehicle.commander.arm()
     answer = ack(vehicle.long(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, 47.4, 8.5, NAN))

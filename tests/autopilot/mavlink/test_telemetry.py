@@ -124,16 +124,13 @@ def test_every_message_round_trips_through_real_frames(aligned: Vehicle) -> None
     built = 0
     for name, factory in factories.items():
         msg = factory()
-        if name == "HOME_POSITION":
-            assert msg is None  # disarmed: no home yet
-            continue
-        assert msg is not None, name
+        assert msg is not None, name  # HOME_POSITION too: where it stands, before arming
         received = down(msg)
         for field in msg.get_fieldnames():
             sent, got = getattr(msg, field), getattr(received, field)
             assert same_field(sent, got), (name, field, sent, got)
         built += 1
-    assert built == len(factories) - 1
+    assert built == len(factories)
 
 
 def test_before_alignment_only_state_messages_are_built() -> None:
@@ -154,7 +151,7 @@ def test_the_factories_feed_the_stream_scheduler(aligned: Vehicle) -> None:
         streams.register(name, factory)
     sent = {m.get_type() for m in streams.poll(aligned.clock.now_us)}
     assert {"HEARTBEAT", "SYS_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "GPS_RAW_INT"} <= sent
-    assert "HOME_POSITION" not in sent  # registered, but None until armed
+    assert "HOME_POSITION" in sent  # aligned: the home arming will set, as PX4 sends it
 
 
 # ---------------------------------------------------------------------------- state
@@ -310,7 +307,10 @@ def test_global_position_is_the_geodetic_estimate(aligned: Vehicle) -> None:
 
 def test_home_position_and_relative_altitude_after_arming(fresh_copter: Vehicle) -> None:
     telemetry = Telemetry(fresh_copter)
-    assert telemetry.home_position() is None
+    # Before arming, as PX4: the home arming will set, where the vehicle stands.
+    standing = fresh_copter.ekf.kinematics().position_ned
+    before = down(telemetry.home_position())
+    assert [before.x, before.y, before.z] == pytest.approx(standing, abs=1e-5)
     assert fresh_copter.commander.arm().accepted
     home_ned = fresh_copter.commander.home_ned
     assert home_ned is not None
