@@ -7,6 +7,8 @@ aerospace ZYX sequence (yaw ψ, pitch θ, roll φ).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -50,17 +52,31 @@ def dcm_from_quat(q: Quaternion) -> Matrix3:
     )
 
 
-def quat_multiply(a: Quaternion, b: Quaternion) -> Quaternion:
-    """Hamilton product ``a ⊗ b`` (apply b first, then a)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
+def quat_multiply(a: NDArray[np.float64], b: NDArray[np.float64]) -> Quaternion:
+    """Hamilton product ``a ⊗ b`` (apply b first, then a), batched over leading axes."""
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack(
         [
             aw * bw - ax * bx - ay * by - az * bz,
             aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx,
             aw * bz + ax * by - ay * bx + az * bw,
-        ]
+        ],
+        axis=-1,
+    )
+
+
+def quat_product(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
+    """``a ⊗ b`` for one pair, in plain floats: what the 250 Hz loops call, where numpy's
+    per-call overhead on 4-vectors would cost more than the arithmetic."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
     )
 
 

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from autopilot.constants import STANDARD_GRAVITY_MPS2
 from autopilot.params import check_params, param
+from autopilot.rotation import quat_multiply
 from sitl.clock import period_us
 from sitl.state import VehicleState
 
@@ -148,20 +149,6 @@ def _blend(
     return s * f, ds * f + s * df, dds * f + 2 * ds * df + s * ddf
 
 
-def _quat_multiply(a: Array, b: Array) -> Array:
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
 def _rotate_to_body(q: Array, v: Array) -> Array:
     """``R(q)ᵀ v`` row by row."""
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
@@ -188,7 +175,7 @@ def _body_rates(attitude: Callable[[Array], Array], t: Array) -> Array:
     """Body rates of an attitude function of time: ω such that q(t+h) = q(t−h) ⊗ exp(2hω)."""
     before, after = attitude(t - _RATE_STEP_S), attitude(t + _RATE_STEP_S)
     conj = before * np.array([1.0, -1.0, -1.0, -1.0])
-    delta = _quat_multiply(conj, after)
+    delta = quat_multiply(conj, after)
     delta *= np.sign(delta[:, :1])
     half_angle = np.arctan2(np.linalg.norm(delta[:, 1:], axis=1), delta[:, 0])
     norm = np.linalg.norm(delta[:, 1:], axis=1)
@@ -270,7 +257,7 @@ class _CopterMotion:
         tilt /= np.linalg.norm(tilt, axis=1, keepdims=True)
         tau = np.maximum(t - self._profile.rest_s, 0.0)
         yaw = self.initial_yaw + _blend(self._ramp(t), self._yaw(tau))[0]
-        return _quat_multiply(tilt, _yaw_quaternion(yaw))
+        return quat_multiply(tilt, _yaw_quaternion(yaw))
 
 
 def copter_flight(seed: int, duration_s: float, profile: FlightProfile | None = None) -> TruthTrack:

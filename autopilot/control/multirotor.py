@@ -49,6 +49,7 @@ from autopilot.constants import STANDARD_GRAVITY_MPS2
 from autopilot.control.mixer import MixerParams, QuadXMixer
 from autopilot.hardware import MotorCommands
 from autopilot.params import ParamError, ParameterRegistry, check_params, param
+from autopilot.rotation import quat_product
 from autopilot.setpoints import NAN3, TrajectorySetpoint
 
 Vec3 = tuple[float, float, float]
@@ -479,22 +480,10 @@ class PositionController:
         return self._thrust
 
 
-def _quat_multiply(a: Quat, b: Quat) -> Quat:
-    """Hamilton product ``a ⊗ b``."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
 def _quat_conjugate_multiply(a: Quat, b: Quat) -> Quat:
     """``a⁻¹ ⊗ b`` for a unit quaternion ``a``."""
     aw, ax, ay, az = a
-    return _quat_multiply((aw, -ax, -ay, -az), b)
+    return quat_product((aw, -ax, -ay, -az), b)
 
 
 def attitude_from_thrust(thrust_ned: Vec3, yaw_rad: float) -> Quat:
@@ -598,14 +587,14 @@ class AttitudeController:
             # Thrust reversed: full attitude control yields no yaw input anyway.
             red = q_sp
         else:
-            red = _quat_multiply(red, q)
+            red = quat_product(red, q)
         # The yaw between reduced and full setpoint, scaled by the yaw weight.
         mw, _, _, mz = _quat_conjugate_multiply(red, q_sp)
         if mw < 0.0:
             mw, mz = -mw, -mz
         mw, mz = min(max(mw, -1.0), 1.0), min(max(mz, -1.0), 1.0)
         yaw_weight = p.yaw_weight
-        mixed = _quat_multiply(
+        mixed = quat_product(
             red,
             (math.cos(yaw_weight * math.acos(mw)), 0.0, 0.0, math.sin(yaw_weight * math.asin(mz))),
         )

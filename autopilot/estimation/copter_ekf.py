@@ -130,7 +130,7 @@ from autopilot.estimation.common import (
 from autopilot.geodesy import GeoReference
 from autopilot.hardware import BaroSample, GpsSample, ImuSample, MagSample
 from autopilot.params import param
-from autopilot.rotation import dcm_from_quat, quat_from_euler
+from autopilot.rotation import dcm_from_quat, quat_from_euler, quat_product
 
 Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
@@ -330,17 +330,6 @@ def _quat_exp(rx: float, ry: float, rz: float) -> Quat:
     return (c, s * rx, s * ry, s * rz)
 
 
-def _quat_mul(a: Quat, b: Quat) -> Quat:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
 def _normalised(q: Quat) -> Quat:
     n = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return (q[0] * n, q[1] * n, q[2] * n, q[3] * n)
@@ -514,7 +503,7 @@ class _OutputPredictor:
         self._bias_sum_g = self._bias_sum_a = (0.0, 0.0, 0.0)
         q0, q1 = self._q_start, self.state.quaternion
         r0 = _dcm(q0)
-        rotation = _normalised(_quat_mul((q0[0], -q0[1], -q0[2], -q0[3]), q1))
+        rotation = _normalised(quat_product((q0[0], -q0[1], -q0[2], -q0[3]), q1))
         interval = (
             self.time_us,
             span,
@@ -568,15 +557,15 @@ class _OutputPredictor:
             p[2] + A[2] - a[2] + t * db[2],
         )
         v = (v[0] + db[0], v[1] + db[1], v[2] + db[2])
-        since = _quat_mul(self._q, (q_then[0], -q_then[1], -q_then[2], -q_then[3]))
-        q = _quat_mul(since, q)
+        since = quat_product(self._q, (q_then[0], -q_then[1], -q_then[2], -q_then[3]))
+        q = quat_product(since, q)
         hp, hv, hq = horizon.position, horizon.velocity, horizon.quaternion
         dp = (hp[0] - p[0], hp[1] - p[1], hp[2] - p[2])
         dv = (hv[0] - v[0], hv[1] - v[1], hv[2] - v[2])
-        dq = _normalised(_quat_mul(hq, (q[0], -q[1], -q[2], -q[3])))
+        dq = _normalised(quat_product(hq, (q[0], -q[1], -q[2], -q[3])))
         self._a = (A[0] + dp[0] - t * dv[0], A[1] + dp[1] - t * dv[1], A[2] + dp[2] - t * dv[2])
         self._b = (B[0] + dv[0], B[1] + dv[1], B[2] + dv[2])
-        self._q = _normalised(_quat_mul(dq, self._q))
+        self._q = _normalised(quat_product(dq, self._q))
         s = self.state
         lead = (self.time_us - horizon_us) * 1e-6
         s.position = (
@@ -585,7 +574,7 @@ class _OutputPredictor:
             s.position[2] + dp[2] + lead * dv[2],
         )
         s.velocity = (s.velocity[0] + dv[0], s.velocity[1] + dv[1], s.velocity[2] + dv[2])
-        s.quaternion = _normalised(_quat_mul(dq, s.quaternion))
+        s.quaternion = _normalised(quat_product(dq, s.quaternion))
         # The attitude error turns everything expressed in NED with the attitude: the last
         # specific force, and the open interval's sums and start frame.
         turn = _dcm(dq)
@@ -593,7 +582,7 @@ class _OutputPredictor:
             s.accel_ned = _rotate(turn, s.accel_ned)
         self._sv = _rotate(turn, self._sv)
         self._sp = _rotate(turn, self._sp)
-        self._q_start = _normalised(_quat_mul(dq, self._q_start))
+        self._q_start = _normalised(quat_product(dq, self._q_start))
 
 
 def _rotate_back(r: Dcm, v: Vec3) -> Vec3:
@@ -1136,7 +1125,7 @@ class CopterEkf:
         half = 0.5 * span
         hh = half * span
         # Right-multiplied by Exp(−e_g·span) to first order (normalised below).
-        rotation = _quat_mul(rotation, (1.0, -egx * half, -egy * half, -egz * half))
+        rotation = quat_product(rotation, (1.0, -egx * half, -egy * half, -egz * half))
         svx, svy, svz = sv[0] - eax * span, sv[1] - eay * span, sv[2] - eaz * span
         spx, spy, spz = sp[0] - eax * hh, sp[1] - eay * hh, sp[2] - eaz * hh
         h = self._horizon
@@ -1160,7 +1149,7 @@ class CopterEkf:
             p0[2] + v0[2] * span + dp[2] + g_span * half,
         )
         h.velocity = (v0[0] + dv[0], v0[1] + dv[1], v0[2] + dv[2] + g_span)
-        q1 = _normalised(_quat_mul(q0, rotation))
+        q1 = _normalised(quat_product(q0, rotation))
         h.quaternion = q1
         r1 = _dcm(q1)
         # For carrying measurements back from the horizon: the last rate and specific force.
@@ -1215,7 +1204,7 @@ class CopterEkf:
         h = self._horizon
         h.position = (h.position[0] + d[0], h.position[1] + d[1], h.position[2] + d[2])
         h.velocity = (h.velocity[0] + d[3], h.velocity[1] + d[4], h.velocity[2] + d[5])
-        h.quaternion = _normalised(_quat_mul(_quat_exp(d[6], d[7], d[8]), h.quaternion))
+        h.quaternion = _normalised(quat_product(_quat_exp(d[6], d[7], d[8]), h.quaternion))
         bg, ba = self._gyro_bias, self._accel_bias
         self._gyro_bias = (bg[0] + d[9], bg[1] + d[10], bg[2] + d[11])
         self._accel_bias = (ba[0] + d[12], ba[1] + d[13], ba[2] + d[14])
