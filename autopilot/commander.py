@@ -370,6 +370,8 @@ class Commander:
             return CommandResult.refuse("a rover does not take off")
         if not self.armed:
             return CommandResult.refuse("not armed")
+        if not self.landed:
+            return CommandResult.refuse("already in the air")
         if not math.isnan(altitude_m) and not 0.3 <= altitude_m <= 100:
             return CommandResult.refuse(f"takeoff altitude {altitude_m} m out of range")
         result = self.set_mode(FlightMode.TAKEOFF)

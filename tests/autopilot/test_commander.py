@@ -186,3 +186,9 @@ def test_takeoff_goes_to_the_takeoff_altitude_then_holds() -> None:
     assert commander.mode is FlightMode.HOLD  # PX4 loiters once the takeoff altitude is reached
     assert hold is not None and hold.position_ned is not None
     assert hold.position_ned[2] == pytest.approx(-3.0)
+
+
+def test_takeoff_in_the_air_is_refused() -> None:
+    commander, _ = airborne_copter()
+    assert commander.takeoff().reason == "already in the air"
+    assert commander.mode is FlightMode.HOLD
