@@ -243,13 +243,13 @@ def _property_nodes(fdm: jsbsim.FGFDMExec, *names: str) -> tuple[jsbsim.FGProper
 
 
 def _throttle(values: ArrayLike) -> list[float]:
-    """Four finite motor commands, clipped to [0, 1]."""
-    throttle = np.asarray(values, dtype=np.float64)
-    if throttle.shape != (4,):
-        raise ValueError(f"need 4 motor commands, got shape {throttle.shape}")
-    if not np.isfinite(throttle).all():
+    """Four finite motor commands, clipped to [0, 1] (plain floats: called at 250 Hz)."""
+    throttle = np.asarray(values, dtype=np.float64).tolist()
+    if not isinstance(throttle, list) or len(throttle) != 4 or isinstance(throttle[0], list):
+        raise ValueError(f"need 4 motor commands, got {values!r}")
+    if not all(math.isfinite(u) for u in throttle):
         raise ValueError(f"motor commands must be finite, got {throttle}")
-    return np.clip(throttle, 0.0, 1.0).tolist()
+    return [min(max(u, 0.0), 1.0) for u in throttle]
 
 
 class Multirotor:

@@ -34,8 +34,8 @@ from autopilot.control.rover import (
     rover_guidance,
 )
 from autopilot.estimation.common import EstimatorFlags, EstimatorStatus
-from autopilot.estimation.copter_ekf import CopterEkf, CopterEstimate
-from autopilot.estimation.rover_ekf import RoverEkf, RoverEstimate
+from autopilot.estimation.copter_ekf import CopterEkf
+from autopilot.estimation.rover_ekf import RoverEkf
 from autopilot.flight_tasks import NavigatorParams
 from autopilot.geodesy import GeoReference
 from autopilot.hardware import (
@@ -198,6 +198,7 @@ class SimulatedVehicle:
         self._commander_schedule = SampleSchedule(COMMANDER_RATE_HZ)
         self._intent = ActuatorIntent(armed=False, setpoint=None)
         self._last_imu_us: int | None = None
+        self._undrained_s = 0.0
         self.last_imu: ImuSample | None = None
         self.last_gps: GpsSample | None = None
         self.last_scan: LidarScan | None = None
@@ -276,8 +277,7 @@ class SimulatedVehicle:
         ekf = self.ekf
         if not ekf.initialised:
             return None
-        estimate, status = ekf.estimate(), ekf.status()
-        flags = status.flags
+        now, flags = ekf.kinematics(), ekf.flags()
         attitude_ok = bool(flags & EstimatorFlags.ATTITUDE) and not (
             flags & EstimatorFlags.ACCEL_ERROR
         )
@@ -285,9 +285,9 @@ class SimulatedVehicle:
         battery = self.last_battery
         return NavState(
             time_us=self.clock.now_us,
-            position_ned=estimate.position_ned,
-            velocity_ned=estimate.velocity_ned,
-            yaw=self._yaw(estimate),
+            position_ned=np.array(now.position_ned),
+            velocity_ned=np.array(now.velocity_ned),
+            yaw=now.yaw,
             estimator_healthy=attitude_ok,
             position_valid=bool(flags & EstimatorFlags.POS_HORIZ_ABS),
             gps_fix=gps is not None and gps.fix_type >= GpsFixType.FIX_3D,
@@ -304,18 +304,16 @@ class SimulatedVehicle:
         thrust = math.sqrt(sum(t * t for t in control.position.thrust_setpoint_ned))
         return thrust / control.position.params.hover_thrust
 
-    @staticmethod
-    def _yaw(estimate: CopterEstimate | RoverEstimate) -> float:
-        if isinstance(estimate, RoverEstimate):
-            return estimate.yaw
-        return euler_from_quat(estimate.quaternion)[2]
-
     def _control(self, imu: ImuSample) -> None:
         dt = 4e-3 if self._last_imu_us is None else (imu.time_us - self._last_imu_us) * 1e-6
         self._last_imu_us = imu.time_us
         self.last_imu = imu
-        self._drain_battery(dt)
+        self._undrained_s += dt
         if self._commander_schedule.due(imu.time_us):
+            # The charge changes slowly: integrating it at the commander's rate is exact
+            # enough and five times cheaper than at the IMU's.
+            self._drain_battery(self._undrained_s)
+            self._undrained_s = 0.0
             nav = self.nav_state()
             if nav is not None:
                 self._intent = self.commander.update(nav)

@@ -933,6 +933,12 @@ class RoverEkf:
 
     # --- health -------------------------------------------------------------------------
 
+    def flags(self) -> EstimatorFlags:
+        """The solution's ESTIMATOR_STATUS flags, without building the rest of
+        :meth:`status` (what a commander checks every step)."""
+        self._require_initialised()
+        return self._flags()
+
     def _flags(self) -> EstimatorFlags:
         cached = self._flags_cache
         if cached is not None and cached[0] == self._version:
