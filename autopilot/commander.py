@@ -357,7 +357,7 @@ class Commander:
             return CommandResult.refuse("no mission uploaded")
         if mode is FlightMode.TAKEOFF and not self.armed:
             return CommandResult.refuse("not armed")
-        if mode in (FlightMode.RTL,) and self.home_ned is None:
+        if mode is FlightMode.RTL and self.home_ned is None:
             return CommandResult.refuse("no home position")
         self.failsafe = None
         self._delayed_action = None

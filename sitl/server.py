@@ -31,6 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import numpy as np
+
 from autopilot.commander import CommandResult
 from autopilot.mavlink import Address, Message, mavlink, statustext
 from autopilot.mavlink.commands import CommandProtocol, EpisodeReset
@@ -261,13 +263,11 @@ class SitlServer:
 
     def _reset(self, request: EpisodeReset) -> CommandResult:
         north, east, _ = request.start_ned
-        start = None
-        if not (math.isnan(north) or math.isnan(east)):
-            start = self.vehicle.physics.state().position_ned.copy()
-            start[:2] = (north, east)
-            if not self.vehicle.config.world.is_clear(north, east, 0.3):
-                return CommandResult.refuse("start position is not in free space")
-        self.vehicle.reset_episode(start, request.yaw, request.seed)
+        start = None if math.isnan(north) or math.isnan(east) else np.array([north, east, 0.0])
+        try:
+            self.vehicle.reset_episode(start, request.yaw, request.seed)
+        except ValueError as exc:
+            return CommandResult.refuse(str(exc))
         self._collision_reported = False
         return CommandResult.ok()
 

@@ -266,7 +266,7 @@ class SimulatedVehicle:
             hit = self.physics.in_contact
         else:
             north, east = float(truth.position_ned[0]), float(truth.position_ned[1])
-            hit = not self.config.world.is_clear(north, east, COPTER_BODY_RADIUS_M)
+            hit = not self.config.world.is_clear(north, east, self.body_radius_m)
         if hit:
             self.collided_at_us = truth.time_us
 
@@ -378,12 +378,16 @@ class SimulatedVehicle:
         point drawn from the new seed) with heading ``yaw`` (NaN: 0); sensors, battery and
         estimator start afresh as after a power-on, the estimator initialised at the true
         pose (as if it had aligned there). Parameters and the stored mission are kept;
-        the clock keeps running, so ``time_boot_ms`` never goes back.
+        the clock keeps running, so ``time_boot_ms`` never goes back. A start where the
+        vehicle's body would touch an obstacle or wall raises ValueError, changing nothing.
         """
         seed = self.seed + 1 if seed is None else seed
         if start_ned is None:
             spawn, _ = self.config.world.sample_start_goal(rng_stream(seed, "start"))
             start_ned = spawn
+        north, east = float(start_ned[0]), float(start_ned[1])
+        if not self.config.world.is_clear(north, east, self.body_radius_m):
+            raise ValueError(f"start ({north:.2f}, {east:.2f}) m is not in free space")
         if self.commander.armed:
             self.commander.disarm(force=True)
         self._power_on(
@@ -402,6 +406,13 @@ class SimulatedVehicle:
             self.ekf.initialise(truth.time_us, north, east, euler_from_quat(truth.quaternion)[2])
 
     # ------------------------------------------------------------------ views
+
+    @property
+    def body_radius_m(self) -> float:
+        """Radius of the vehicle's footprint for collisions [m]."""
+        if isinstance(self.physics, Rover):
+            return self.physics.params.body_radius_m
+        return COPTER_BODY_RADIUS_M
 
     @property
     def truth(self) -> VehicleState:

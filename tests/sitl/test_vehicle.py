@@ -229,6 +229,9 @@ def test_rover_offboard_drive_and_loss_stops_it() -> None:
 def test_episode_reset_restarts_in_place_without_a_new_process() -> None:
     vehicle = hovering(seed=8)
     before = vehicle.clock.now_us
+    with pytest.raises(ValueError, match="not in free space"):
+        vehicle.reset_episode(np.array([2.0, 2.0, 0.0]))  # inside a cylinder
+    assert vehicle.commander.armed  # the refused reset changed nothing
     vehicle.reset_episode(np.array([3.5, -3.5, 0.0]), yaw=1.0, seed=99)
     assert vehicle.clock.now_us == before  # the clock runs on
     assert not vehicle.commander.armed
