@@ -231,12 +231,17 @@ class Commander:
         self.params = params or CommanderParams()
         self.navigator = navigator or NavigatorParams()
         self.geofence: GeofenceBox | None = None
+        self.mission: list[MissionItem] = []
+        self._ground = kind is VehicleKind.ROVER
+        self.restart()
+
+    def restart(self) -> None:
+        """Back to the state after power-on (disarmed, landed, HOLD, no home, no offboard
+        stream), keeping the parameters, the geofence and the stored mission."""
         self.armed = False
         self.mode = FlightMode.HOLD
         self.failsafe: Failsafe | None = None
         self.home_ned: Vector3 | None = None
-        self.mission: list[MissionItem] = []
-        self._ground = kind is VehicleKind.ROVER
         self._land_detector = LandDetector(self._ground)
         self._task: FlightTask = Hold(self._ground)
         self._executor: MissionExecutor | None = None

@@ -1,16 +1,20 @@
-"""Single-env Gymnasium classes of the two navigation tasks.
+"""Single-env Gymnasium classes of the two navigation tasks, at either fidelity level.
 
 ``AerialNavEnv`` and ``TerrestrialNavEnv`` are registered as ``navstack/AerialNav-v0``
-and ``navstack/TerrestrialNav-v0`` when :mod:`policy` is imported. Each wraps the fast
-model of :mod:`policy.fast_env` with N = 1, so an env reset with seed s replays env i of a
-:class:`policy.fast_env.FastNavVectorEnv` reset with seed s − i exactly.
+and ``navstack/TerrestrialNav-v0`` when :mod:`policy` is imported.
 
-Fidelity: only ``"fast"`` exists yet; ``"full"`` (JSBSim/rover physics, sensors, EKF and
-controllers in process) raises :class:`NotImplementedError`.
+- ``fidelity="fast"`` (default): the batched reduced-order model of
+  :mod:`policy.fast_env` with N = 1, so an env reset with seed s replays env i of a
+  :class:`policy.fast_env.FastNavVectorEnv` reset with seed s − i exactly.
+- ``fidelity="full"``: the whole simulated vehicle in process (physics, sensors, EKF,
+  controllers, commander; :mod:`policy.full_env`). The same seed gives the same starts,
+  goals and initial headings as the fast level.
 
 Observations are in [−1, 1] (see :mod:`policy.observation`); actions are physical (see
 :mod:`policy.tasks`); timeouts truncate the episode with the failure penalty. ``info``
-carries the raw observation components and ``outcome`` (:class:`policy.tasks.Outcome`).
+carries the raw observation components, ``outcome`` (:class:`policy.tasks.Outcome`),
+``position_ned`` (the referee's position: the model's, or ground truth at full fidelity
+[m]) and ``time_s`` (sim time since the episode started [s]).
 """
 
 from __future__ import annotations
@@ -22,10 +26,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from policy.fast_env import FastNavCore, VehicleModel, fresh_seed, spaces_for
+from policy.full_env import FullNavCore
 from policy.tasks import AERIAL, TERRESTRIAL, Outcome, TaskSpec
 from sitl.world import World
 
 Fidelity = Literal["fast", "full"]
+FIDELITIES: tuple[Fidelity, ...] = ("fast", "full")
 
 
 class _NavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -40,37 +46,73 @@ class _NavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         fidelity: Fidelity = "fast",
         model: VehicleModel | None = None,
     ) -> None:
-        if fidelity == "full":
-            raise NotImplementedError(
-                "fidelity='full' (in-process physics + sensors + EKF + controllers) is not "
-                "implemented yet; use fidelity='fast'"
-            )
-        if fidelity != "fast":
-            raise ValueError(f"fidelity must be 'fast' or 'full', got {fidelity!r}")
+        if fidelity not in FIDELITIES:
+            raise ValueError(f"fidelity must be one of {FIDELITIES}, got {fidelity!r}")
+        if fidelity == "full" and model is not None:
+            raise ValueError("a reduced-order model applies to fidelity='fast' only")
         self.task = spec
-        self.core = FastNavCore(spec, 1, world, model)
+        self.fidelity = fidelity
+        self.fast: FastNavCore | None = None
+        self.full: FullNavCore | None = None
+        if fidelity == "fast":
+            self.fast = FastNavCore(spec, 1, world, model)
+        else:
+            self.full = FullNavCore(spec, world)
         self.observation_space, self.action_space = spaces_for(spec)
+        self._low, self._high = spec.action_bounds()
+
+    @property
+    def world(self) -> World:
+        """The arena."""
+        core = self.fast or self.full
+        assert core is not None
+        return core.world
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         """New episode; a seed restarts the env's random streams."""
         super().reset(seed=seed)
-        if seed is not None or not self.core.seeded:
-            self.core.seed([fresh_seed() if seed is None else seed])
-        self.core.reset_envs(np.arange(1))
-        obs, raw = self.core.sense()
-        return obs[0], _info(raw, Outcome.NONE)
+        if self.fast is not None:
+            fast = self.fast
+            if seed is not None or not fast.seeded:
+                fast.seed([fresh_seed() if seed is None else seed])
+            fast.reset_envs(np.arange(1))
+            obs, raw = fast.sense()
+            return obs[0], _info(raw, Outcome.NONE, fast.position[0], 0.0)
+        full = self.full
+        assert full is not None
+        if seed is not None or not full.seeded:
+            full.seed(fresh_seed() if seed is None else seed)
+        full.reset()
+        obs, raw = full.sense()
+        truth = full.truth()
+        return obs[0], _info(raw, Outcome.NONE, truth.position_ned, truth.time_s)
 
     def step(
         self, action: NDArray[np.float32]
     ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
-        """Apply one action for one control period."""
-        a = self.core.check_actions(np.asarray(action, dtype=np.float64).reshape(1, -1))
-        self.core.advance(a, np.ones(1, dtype=bool))
-        obs, raw = self.core.sense()
-        result = self.core.judge(raw)
-        info = _info(raw, Outcome(int(result.outcome[0])))
+        """Apply one action for one control period (clipped to the action bounds)."""
+        if self.fast is not None:
+            fast = self.fast
+            a = fast.check_actions(np.asarray(action, dtype=np.float64).reshape(1, -1))
+            fast.advance(a, np.ones(1, dtype=bool))
+            obs, raw = fast.sense()
+            result = fast.judge(raw)
+            time_s = float(fast.steps[0]) * self.task.control_period_s
+            position = fast.position[0]
+        else:
+            full = self.full
+            assert full is not None
+            a = np.asarray(action, dtype=np.float64).reshape(-1)
+            if a.shape != (self.task.action_dim,) or not np.all(np.isfinite(a)):
+                raise ValueError(f"action: expected {self.task.action_dim} finite values")
+            full.advance(np.clip(a, self._low, self._high))
+            obs, raw = full.sense()
+            truth = full.truth()
+            result = full.judge(raw, truth)
+            time_s, position = truth.time_s, truth.position_ned
+        info = _info(raw, Outcome(int(result.outcome[0])), position, time_s)
         return (
             obs[0],
             float(result.reward[0]),
@@ -80,9 +122,16 @@ class _NavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         )
 
 
-def _info(raw: dict[str, NDArray[np.float64]], outcome: Outcome) -> dict[str, Any]:
+def _info(
+    raw: dict[str, NDArray[np.float64]],
+    outcome: Outcome,
+    position_ned: NDArray[np.float64],
+    time_s: float,
+) -> dict[str, Any]:
     info: dict[str, Any] = {key: value[0] for key, value in raw.items()}
     info["outcome"] = outcome
+    info["position_ned"] = np.array(position_ned, dtype=np.float64)
+    info["time_s"] = time_s
     return info
 
 

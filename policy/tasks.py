@@ -31,12 +31,17 @@ Robot = Literal["aerial", "terrestrial"]
 
 
 class Outcome(enum.IntEnum):
-    """How a step ended an episode (``NONE``: it did not)."""
+    """How a step ended an episode (``NONE``: it did not).
+
+    ``FAILSAFE`` exists only at the full and SITL levels: the autopilot took the vehicle
+    out of OFFBOARD on its own (estimator, battery); it is refereed as a failure.
+    """
 
     NONE = 0
     SUCCESS = 1
     COLLISION = 2
     TIMEOUT = 3
+    FAILSAFE = 4
 
 
 @dataclass(frozen=True)

@@ -374,12 +374,13 @@ class SimulatedVehicle:
     ) -> None:
         """Start a new episode without a new process: new pose, new seed, same world.
 
-        The vehicle is disarmed and stands at ``start_ned`` (north, east; ``None``: a spawn
-        point drawn from the new seed) with heading ``yaw`` (NaN: 0); sensors, battery and
-        estimator start afresh as after a power-on, the estimator initialised at the true
-        pose (as if it had aligned there). Parameters and the stored mission are kept;
-        the clock keeps running, so ``time_boot_ms`` never goes back. A start where the
-        vehicle's body would touch an obstacle or wall raises ValueError, changing nothing.
+        The vehicle is disarmed, its commander restarted, and it stands at ``start_ned``
+        (north, east; ``None``: a spawn point drawn from the new seed) with heading ``yaw``
+        (NaN: 0); sensors, battery and estimator start afresh as after a power-on, the
+        estimator initialised at the true pose (as if it had aligned there). Parameters
+        and the stored mission are kept; the clock keeps running, so ``time_boot_ms``
+        never goes back. A start where the vehicle's body would touch an obstacle or wall
+        raises ValueError, changing nothing.
         """
         seed = self.seed + 1 if seed is None else seed
         if start_ned is None:
@@ -388,8 +389,7 @@ class SimulatedVehicle:
         north, east = float(start_ned[0]), float(start_ned[1])
         if not self.config.world.is_clear(north, east, self.body_radius_m):
             raise ValueError(f"start ({north:.2f}, {east:.2f}) m is not in free space")
-        if self.commander.armed:
-            self.commander.disarm(force=True)
+        self.commander.restart()
         self._power_on(
             np.array([start_ned[0], start_ned[1], 0.0]), 0.0 if math.isnan(yaw) else yaw, seed
         )
