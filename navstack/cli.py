@@ -73,6 +73,74 @@ def _sitl(args: argparse.Namespace) -> int:
     return run_sitl(args)
 
 
+def _command_line() -> str:
+    return " ".join(["navstack", *sys.argv[1:]])
+
+
+def _train(args: argparse.Namespace) -> int:
+    from policy.train import PAPER_EPISODES, TrainSettings, train
+
+    episodes = args.episodes
+    if episodes is None and args.steps is None:
+        episodes = PAPER_EPISODES[args.robot]
+    settings = TrainSettings(
+        robot=args.robot,
+        eta=args.eta,
+        seed=args.seed,
+        episodes=episodes,
+        steps=args.steps,
+        world=args.world,
+        fidelity=args.fidelity,
+        preset=args.preset,
+        checkpoint_every=args.checkpoint_every,
+        threads=args.threads,
+    )
+    out = args.resume or args.out
+    result = train(settings, out, resume=args.resume is not None, command=_command_line())
+    print(
+        f"trained {result.episodes} episodes, {result.env_steps} env steps, "
+        f"{result.learning_steps} learning steps in {result.wall_s:.0f} s "
+        f"({result.updates_per_s:.0f} updates/s); moving success "
+        f"{result.final_moving_success:.0%}, moving reward {result.final_moving_reward:.1f}, "
+        f"best {result.best_moving_reward:.1f}"
+    )
+    print(f"policies: {out / 'best_actor.pt'}, {out / 'final_actor.pt'}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from policy.evaluate import evaluate_policy, write_report
+    from policy.policy_file import PolicyFileError, load_policy
+
+    try:
+        policy = load_policy(args.policy)
+    except PolicyFileError as exc:
+        print(f"navstack eval: {exc}", file=sys.stderr)
+        return 2
+    world = args.world or policy.spec.default_world
+    report, records = evaluate_policy(
+        policy, world, args.episodes, args.fidelity, args.seed, progress=True
+    )
+    print(report.summary_line())
+    if args.out is not None:
+        write_report(report, records, world, args.out)
+        print(f"written: {args.out}/eval.json, eval.md, trajectories.npz, trajectories.png")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from policy.policy_file import PolicyFileError, export_torchscript, load_policy
+
+    try:
+        policy = load_policy(args.policy)
+    except PolicyFileError as exc:
+        print(f"navstack export: {exc}", file=sys.stderr)
+        return 2
+    export_torchscript(policy, args.out)
+    print(f"TorchScript module written to {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="navstack",
@@ -114,6 +182,39 @@ def build_parser() -> argparse.ArgumentParser:
     sitl.add_argument("--duration", type=float, help="stop after this much sim time [s]")
     sitl.set_defaults(handler=_sitl)
 
+    train = commands.add_parser("train", help="train a TD3 agent with η-delayed updates")
+    train.add_argument("--robot", choices=("aerial", "terrestrial"), required=True)
+    train.add_argument("--eta", type=int, required=True, help="policy delay η (paper: 2, 4, 8)")
+    train.add_argument("--seed", type=int, default=0)
+    budget = train.add_mutually_exclusive_group()
+    budget.add_argument(
+        "--episodes", type=int, help="training episodes (default: the paper's 500 / 5000)"
+    )
+    budget.add_argument("--steps", type=int, help="environment steps (ends the episode)")
+    train.add_argument("--world", help="training world (default: the task's)")
+    train.add_argument("--fidelity", choices=("fast", "full"), default="fast")
+    train.add_argument("--preset", help="TD3 preset (default: the robot's)")
+    train.add_argument("--checkpoint-every", type=int, default=25, help="episodes")
+    train.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    where = train.add_mutually_exclusive_group(required=True)
+    where.add_argument("--out", type=Path, help="new run directory")
+    where.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR")
+    train.set_defaults(handler=_train)
+
+    evaluate = commands.add_parser("eval", help="evaluate a policy on fixed seeded episodes")
+    evaluate.add_argument("--policy", type=Path, required=True, help="a policy file (.pt)")
+    evaluate.add_argument("--world", help="world (default: the task's training world)")
+    evaluate.add_argument("--episodes", type=int, default=100)
+    evaluate.add_argument("--fidelity", choices=("fast", "full"), default="fast")
+    evaluate.add_argument("--seed", type=int, default=0, help="seed of the episode list")
+    evaluate.add_argument("--out", type=Path, help="write JSON, markdown and pictures here")
+    evaluate.set_defaults(handler=_eval)
+
+    export = commands.add_parser("export", help="export a policy file to TorchScript")
+    export.add_argument("--policy", type=Path, required=True)
+    export.add_argument("--out", type=Path, required=True, help="the .ts file to write")
+    export.set_defaults(handler=_export)
+
     simcheck = commands.add_parser(
         "simcheck", help="a short open-loop copter flight and rover drive in the simulator"
     )
@@ -127,6 +228,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler: Handler = args.handler
     try:
         return handler(args)
-    except WorldError as exc:
+    except (WorldError, FileExistsError) as exc:
         print(f"navstack: {exc}", file=sys.stderr)
         return 2

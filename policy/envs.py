@@ -68,6 +68,26 @@ class _NavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         assert core is not None
         return core.world
 
+    @property
+    def goal_ned(self) -> NDArray[np.float64]:
+        """The current episode's goal [m]."""
+        if self.fast is not None:
+            return np.array(self.fast.goal[0])
+        assert self.full is not None
+        return np.array(self.full.goal)
+
+    def rng_state(self) -> dict[str, Any]:
+        """The env's random streams between episodes, for an exact resume of training;
+        the next :meth:`reset` without a seed continues from :meth:`set_rng_state`."""
+        core = self.fast or self.full
+        assert core is not None
+        return core.rng_state()
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        core = self.fast or self.full
+        assert core is not None
+        core.set_rng_state(state)
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:

@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,7 +47,7 @@ from autopilot.modes import FlightMode, VehicleKind
 from autopilot.rotation import euler_from_quat
 from autopilot.setpoints import TrajectorySetpoint
 from policy.actions import action_to_setpoint
-from policy.observation import arena_diagonal_m, build_observation
+from policy.observation import build_observation, distance_normaliser_m
 from policy.tasks import Outcome, StepResult, TaskSpec, evaluate
 from sitl.seeding import rng_stream
 from sitl.vehicle import SimulatedVehicle, VehicleConfig
@@ -113,7 +114,7 @@ class FullNavCore:
         kind = VehicleKind.COPTER if self.aerial else VehicleKind.ROVER
         self.vehicle = SimulatedVehicle(VehicleConfig(kind, self.world, lidar_engine=lidar_engine))
         self.vehicle.registry.set("GF_ACTION", float(FailsafeAction.WARN))
-        self.diagonal_m = arena_diagonal_m(spec, self.world)
+        self.diagonal_m = distance_normaliser_m(spec)
         self.goal = np.zeros(3)
         self.previous_action = np.zeros(spec.action_dim)
         self.steps = 0
@@ -132,6 +133,19 @@ class FullNavCore:
     def seeded(self) -> bool:
         """Whether :meth:`seed` has been called."""
         return self._seeded
+
+    def rng_state(self) -> dict[str, Any]:
+        """The env's random streams, for an exact resume (:meth:`set_rng_state`)."""
+        return {
+            "episodes": self._episode_rng.bit_generator.state,
+            "vehicle": self._vehicle_seeds.bit_generator.state,
+        }
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        """Continue from an :meth:`rng_state`; the env counts as seeded."""
+        self.seed(0)
+        self._episode_rng.bit_generator.state = state["episodes"]
+        self._vehicle_seeds.bit_generator.state = state["vehicle"]
 
     def reset(self) -> None:
         """A new episode: start, goal and heading from the episode stream; the vehicle

@@ -12,7 +12,7 @@ Normalisation (every component then lies in [−1, 1]; values are clipped there)
 
 - LIDAR ranges / ``max_range_m`` -> [0, 1];
 - previous actions mapped linearly from [low, high] to [−1, 1];
-- distance / arena diagonal (``arena_diagonal_m``) -> [0, 1];
+- distance / the training arena's diagonal (:func:`distance_normaliser_m`) -> [0, 1];
 - heading angle (goal bearing minus body yaw, wrapped to (−π, π]) / π -> [−1, 1];
 - elevation angle (atan2 of goal height above the vehicle over the planar distance) / π
   -> [−0.5, 0.5];
@@ -23,23 +23,41 @@ Frames: positions in local NED [m], yaw from north, clockwise seen from above [r
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 from numpy.typing import NDArray
 
 from policy.tasks import TaskSpec
-from sitl.world import World
+from sitl.world import World, load_world
 
 Array = NDArray[np.float64]
 
 
 def arena_diagonal_m(spec: TaskSpec, world: World) -> float:
-    """The distance normaliser [m]: the arena's diagonal, through its height for aerial."""
+    """An arena's diagonal [m], through its height for aerial."""
     side = 2.0 * world.half_size
     if spec.altitude_limits_m is None:
         return math.hypot(side, side)
     return math.hypot(side, side, world.height)
+
+
+@functools.cache
+def distance_normaliser_m(spec: TaskSpec) -> float:
+    """The distance normaliser of a task [m]: the diagonal of its training world
+    (:func:`arena_diagonal_m`), used in every world, so that a policy's inputs mean the
+    same in an arena of another size."""
+    return arena_diagonal_m(spec, load_world(spec.default_world))
+
+
+def observation_names(spec: TaskSpec) -> list[str]:
+    """The observation's components in order (the module docstring's layouts)."""
+    names = [f"lidar_{k}" for k in range(spec.lidar.beams)]
+    if spec.altitude_limits_m is not None:
+        names += [f"previous_{a}" for a in spec.action_names]
+        return [*names, "distance", "heading", "elevation"]
+    return [*names, "distance", "heading", "speed", "yaw_rate"]
 
 
 def wrap_angle(angle: Array) -> Array:

@@ -1,0 +1,256 @@
+"""Evaluating a policy on a fixed, seeded list of episodes: what ``navstack eval`` runs.
+
+Episode i of an evaluation with seed s is the env's episode after ``reset(seed=seeds[i])``
+where ``seeds`` = :func:`episode_seeds` (s, n): the same start, goal and initial heading
+for every policy evaluated with the same (world, s, n), at either fidelity level. The
+policy acts without exploration noise.
+
+The report (:class:`EvalReport`): success rate with its 95 % Wilson score interval,
+episode reward mean and standard deviation, episode time mean and standard deviation
+[s of sim time, over all episodes], and the counts of each outcome. Standard deviations
+are population ones (ddof 0), as :func:`policy.stats.mean_std` computes them.
+:func:`write_report` saves it as JSON and markdown, the trajectories as ``.npz`` and a
+top-down picture of them in the world, like the paper's trajectory figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from policy.envs import Fidelity
+from policy.policy_file import Policy
+from policy.stats import mean_std, wilson_interval
+from policy.tasks import Outcome
+from policy.train import make_env
+from sitl.seeding import rng_stream
+from sitl.world import World, load_world
+
+OUTCOME_COLOURS = {
+    Outcome.SUCCESS: "#2ca02c",
+    Outcome.COLLISION: "#d62728",
+    Outcome.TIMEOUT: "#ff7f0e",
+    Outcome.FAILSAFE: "#9467bd",
+}
+
+
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """The fixed list of episode seeds of an evaluation with ``seed``."""
+    rng = rng_stream(seed, "policy.eval.episodes")
+    return [int(s) for s in rng.integers(0, 2**31, size=episodes)]
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One evaluation episode: its seed, how it ended, and the path flown.
+
+    Attributes:
+        seed: the env reset seed.
+        outcome: success, collision, timeout or failsafe.
+        reward: undiscounted return.
+        steps: policy steps.
+        time_s: sim time [s].
+        goal_ned: the goal [m].
+        path_ned: (steps + 1, 3) positions from the start [m] (the referee's: the fast
+            model's, or ground truth at full fidelity).
+    """
+
+    seed: int
+    outcome: Outcome
+    reward: float
+    steps: int
+    time_s: float
+    goal_ned: NDArray[np.float64]
+    path_ned: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EvalReport:
+    """The numbers of an evaluation (module docstring)."""
+
+    policy: str
+    robot: str
+    world: str
+    fidelity: str
+    seed: int
+    episodes: int
+    successes: int
+    success_rate: float
+    success_ci95: tuple[float, float]
+    reward_mean: float
+    reward_std: float
+    time_mean_s: float
+    time_std_s: float
+    collisions: int
+    timeouts: int
+    failsafes: int
+    training: dict[str, Any] = field(default_factory=dict)
+
+    def to_markdown(self) -> str:
+        low, high = self.success_ci95
+        return "\n".join(
+            [
+                f"# Evaluation: {self.policy}",
+                "",
+                f"{self.robot} policy in `{self.world}` at {self.fidelity} fidelity, "
+                f"{self.episodes} fixed episodes (seed {self.seed}).",
+                "",
+                "| metric | value |",
+                "|---|---|",
+                f"| success rate | {self.success_rate:.2%} "
+                f"({self.successes}/{self.episodes}; 95 % Wilson {low:.2%}–{high:.2%}) |",
+                f"| episode reward | {self.reward_mean:.2f} ± {self.reward_std:.2f} |",
+                f"| episode time | {self.time_mean_s:.2f} ± {self.time_std_s:.2f} s |",
+                f"| collisions | {self.collisions} |",
+                f"| timeouts | {self.timeouts} |",
+                f"| failsafes | {self.failsafes} |",
+                "",
+            ]
+        )
+
+    def summary_line(self) -> str:
+        low, high = self.success_ci95
+        return (
+            f"success {self.success_rate:.1%} [{low:.1%}, {high:.1%}] "
+            f"({self.successes}/{self.episodes}), reward {self.reward_mean:.1f} ± "
+            f"{self.reward_std:.1f}, time {self.time_mean_s:.1f} ± {self.time_std_s:.1f} s, "
+            f"collisions {self.collisions}, timeouts {self.timeouts}, failsafes {self.failsafes}"
+        )
+
+
+def run_episodes(
+    policy: Policy,
+    world: World | str,
+    episodes: int = 100,
+    fidelity: Fidelity = "fast",
+    seed: int = 0,
+    progress: bool = False,
+) -> list[EpisodeRecord]:
+    """Fly ``policy`` through the fixed episodes (module docstring)."""
+    env = make_env(policy.robot, world, fidelity)
+    seeds = episode_seeds(seed, episodes)
+    iterator: Any = seeds
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(seeds, unit="ep", dynamic_ncols=True)
+    records = []
+    for episode_seed in iterator:
+        obs, info = env.reset(seed=episode_seed)
+        path = [info["position_ned"]]
+        total = 0.0
+        while True:
+            obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+            total += reward
+            path.append(info["position_ned"])
+            if terminated or truncated:
+                break
+        records.append(
+            EpisodeRecord(
+                seed=episode_seed,
+                outcome=Outcome(info["outcome"]),
+                reward=total,
+                steps=len(path) - 1,
+                time_s=float(info["time_s"]),
+                goal_ned=env.goal_ned,
+                path_ned=np.array(path),
+            )
+        )
+    return records
+
+
+def summarise(
+    policy: Policy, world: str, fidelity: str, seed: int, records: list[EpisodeRecord]
+) -> EvalReport:
+    """The report of a list of episodes."""
+    n = len(records)
+    outcomes = [r.outcome for r in records]
+    successes = outcomes.count(Outcome.SUCCESS)
+    reward_mean, reward_std = mean_std([r.reward for r in records])
+    time_mean, time_std = mean_std([r.time_s for r in records])
+    return EvalReport(
+        policy=str(policy.path) if policy.path is not None else "(in memory)",
+        robot=policy.robot,
+        world=world,
+        fidelity=fidelity,
+        seed=seed,
+        episodes=n,
+        successes=successes,
+        success_rate=successes / n if n else math.nan,
+        success_ci95=wilson_interval(successes, n),
+        reward_mean=reward_mean,
+        reward_std=reward_std,
+        time_mean_s=time_mean,
+        time_std_s=time_std,
+        collisions=outcomes.count(Outcome.COLLISION),
+        timeouts=outcomes.count(Outcome.TIMEOUT),
+        failsafes=outcomes.count(Outcome.FAILSAFE),
+        training=asdict(policy.training),
+    )
+
+
+def evaluate_policy(
+    policy: Policy,
+    world: str,
+    episodes: int = 100,
+    fidelity: Fidelity = "fast",
+    seed: int = 0,
+    progress: bool = False,
+) -> tuple[EvalReport, list[EpisodeRecord]]:
+    """Run the fixed episodes and summarise them."""
+    records = run_episodes(policy, load_world(world), episodes, fidelity, seed, progress)
+    return summarise(policy, world, fidelity, seed, records), records
+
+
+def write_report(
+    report: EvalReport, records: list[EpisodeRecord], world: World | str, out_dir: Path
+) -> None:
+    """``eval.json``, ``eval.md``, ``trajectories.npz`` and ``trajectories.png`` in
+    ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "eval.json").write_text(json.dumps(asdict(report), indent=2) + "\n")
+    (out_dir / "eval.md").write_text(report.to_markdown())
+    arrays: dict[str, Any] = {
+        "seeds": np.array([r.seed for r in records]),
+        "outcomes": np.array([r.outcome.name.lower() for r in records]),
+        "rewards": np.array([r.reward for r in records]),
+        "goals_ned": np.array([r.goal_ned for r in records]),
+    }
+    arrays |= {f"path_{i:03d}": r.path_ned for i, r in enumerate(records)}
+    np.savez_compressed(out_dir / "trajectories.npz", **arrays)
+    world = load_world(world) if isinstance(world, str) else world
+    trajectory_picture(world, records, out_dir / "trajectories.png", title=report.summary_line())
+
+
+def trajectory_picture(
+    world: World, records: list[EpisodeRecord], path: Path, title: str = ""
+) -> None:
+    """A top-down picture of the paths flown (north up, east right), coloured by outcome,
+    with each start (circle) and goal (star)."""
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    from sitl.plot import draw_world
+
+    fig = Figure(figsize=(6.4, 6.8), dpi=120)
+    ax = fig.subplots()
+    draw_world(ax, world)
+    for record in records:
+        colour = OUTCOME_COLOURS[record.outcome]
+        north, east = record.path_ned[:, 0], record.path_ned[:, 1]
+        ax.plot(east, north, color=colour, lw=0.9, alpha=0.8, zorder=2)
+        ax.scatter(east[0], north[0], marker="o", s=12, color="#1f77b4", zorder=3)
+        ax.scatter(record.goal_ned[1], record.goal_ned[0], marker="*", s=40, color=colour,
+                   zorder=3)  # fmt: skip
+    handles = [Line2D([], [], color=c, label=o.name.lower()) for o, c in OUTCOME_COLOURS.items()]
+    ax.legend(handles=handles, loc="upper right", fontsize=7)
+    if title:
+        ax.set_title(title, fontsize=7, wrap=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)

@@ -1,0 +1,253 @@
+"""Policy files: a trained actor with everything needed to fly it and to know where it
+came from.
+
+A policy file (``.pt``, written with :func:`torch.save`, read with
+``torch.load(weights_only=True)``, so loading runs no code) holds:
+
+- ``format`` ``"navstack-policy"`` and ``version`` :data:`VERSION`;
+- ``actor``: the actor's weights and its action bounds (:meth:`policy.td3.Actor.from_state_dict`);
+- ``task``: the robot and the task's interface — observation size and component names,
+  the normalisation constants (LIDAR maximum range, distance normaliser, action bounds),
+  the action names and bounds, the control period — as the code that trained it built
+  them;
+- ``training``: η, seed, preset, world, fidelity, episodes and environment steps, the
+  training command line and the git commit of the code (``-dirty`` if it had local
+  changes).
+
+:func:`load_policy` checks all of it against the task as this code builds it and refuses,
+with the reason, a file that is not a policy file, is corrupt, is of another version, or
+whose interface differs (another observation layout or normalisation would make the
+actor's inputs mean something else). :func:`export_torchscript` writes the actor with its
+action scaling as a TorchScript module that maps normalised observations to actions in
+physical units, for use without navstack.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike, NDArray
+from torch import Tensor, nn
+
+from policy.observation import distance_normaliser_m, observation_names
+from policy.tasks import TASKS, Robot, TaskSpec
+from policy.td3 import Actor
+
+FORMAT = "navstack-policy"
+VERSION = 1
+
+
+class PolicyFileError(ValueError):
+    """A file that cannot be used as a policy; the message says which file and why."""
+
+
+@dataclass(frozen=True)
+class TrainingRecord:
+    """Where a policy came from.
+
+    Attributes:
+        eta: the policy delay η.
+        seed: the training seed.
+        preset: the hyperparameter preset (:mod:`policy.presets`).
+        world: the training world's name.
+        fidelity: the training fidelity level.
+        episodes: training episodes completed.
+        env_steps: environment steps taken.
+        command: the command line that trained it.
+        commit: git commit of the code (``"unknown"`` outside a checkout).
+        selection: ``"best"`` (best 100-episode moving-average reward) or ``"final"``.
+        moving_average_reward: the 100-episode moving-average reward when it was saved.
+    """
+
+    eta: int
+    seed: int
+    preset: str
+    world: str
+    fidelity: str
+    episodes: int
+    env_steps: int
+    command: str
+    commit: str
+    selection: str
+    moving_average_reward: float = math.nan
+
+
+def task_interface(spec: TaskSpec) -> dict[str, Any]:
+    """The task's interface as a policy file records it (see the module docstring)."""
+    return {
+        "robot": spec.robot,
+        "observation_size": spec.observation_size,
+        "observation_names": observation_names(spec),
+        "lidar_beams": spec.lidar.beams,
+        "lidar_max_range_m": spec.lidar.max_range_m,
+        "distance_normaliser_m": distance_normaliser_m(spec),
+        "action_names": list(spec.action_names),
+        "action_low": list(spec.action_low),
+        "action_high": list(spec.action_high),
+        "control_period_s": spec.control_period_s,
+    }
+
+
+@dataclass
+class Policy:
+    """A loaded policy: the actor, the task it flies and its training record."""
+
+    actor: Actor
+    spec: TaskSpec
+    training: TrainingRecord
+    path: Path | None = None
+    _device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+
+    @property
+    def robot(self) -> Robot:
+        return self.spec.robot
+
+    def act(self, obs: ArrayLike) -> NDArray[np.float32]:
+        """Actions in physical units for one observation ``(obs_dim,)`` or a batch
+        ``(n, obs_dim)``; no exploration."""
+        obs_array = np.asarray(obs, dtype=np.float32)
+        with torch.no_grad():
+            batch = torch.from_numpy(obs_array.reshape(-1, self.spec.observation_size))
+            action = self.actor.to_env(self.actor(batch)).numpy()
+        return action.reshape(*obs_array.shape[:-1], self.spec.action_dim)
+
+
+def git_commit(directory: Path | None = None) -> str:
+    """The checkout's commit, with ``-dirty`` when tracked files have local changes."""
+    cwd = directory or Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return f"{commit}-dirty" if dirty else commit
+
+
+def atomic_save(obj: Any, path: Path) -> None:
+    """``torch.save`` to a temporary file beside ``path``, then rename: a reader (or a
+    crash) never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_policy(
+    path: Path, actor_state: dict[str, Tensor], spec: TaskSpec, training: TrainingRecord
+) -> None:
+    """Write a policy file (atomically)."""
+    atomic_save(
+        {
+            "format": FORMAT,
+            "version": VERSION,
+            "actor": actor_state,
+            "task": task_interface(spec),
+            "training": asdict(training),
+        },
+        path,
+    )
+
+
+def load_policy(path: Path | str, robot: Robot | None = None) -> Policy:
+    """Read and check a policy file (see the module docstring).
+
+    Args:
+        path: the file.
+        robot: if given, the robot the caller is about to fly; another one is refused.
+
+    Raises:
+        PolicyFileError: with the file and the reason.
+    """
+    path = Path(path)
+
+    def fail(reason: str) -> PolicyFileError:
+        return PolicyFileError(f"{path}: {reason}")
+
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise fail("no such file") from None
+    except Exception as exc:  # torch raises many types for a file that is not its own
+        raise fail(
+            f"not a readable policy file ({type(exc).__name__}: not a torch file, or it "
+            "holds more than weights and plain data)"
+        ) from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise fail(f"not a navstack policy file (no format {FORMAT!r})")
+    if data.get("version") != VERSION:
+        raise fail(f"policy file version {data.get('version')!r}; this navstack reads {VERSION}")
+    for key in ("actor", "task", "training"):
+        if not isinstance(data.get(key), dict):
+            raise fail(f"missing or malformed {key!r} section")
+    task = data["task"]
+    saved_robot = task.get("robot")
+    if saved_robot not in TASKS:
+        raise fail(f"unknown robot {saved_robot!r}")
+    spec = TASKS[saved_robot]
+    if robot is not None and robot != saved_robot:
+        raise fail(f"a {saved_robot} policy cannot fly the {robot} task")
+    expected = task_interface(spec)
+    differing = sorted(k for k in expected if task.get(k) != expected[k])
+    if differing:
+        details = "; ".join(f"{k}: file {task.get(k)!r}, here {expected[k]!r}" for k in differing)
+        raise fail(f"trained for another task interface ({details})")
+    try:
+        actor = Actor.from_state_dict(data["actor"])
+        training = TrainingRecord(**data["training"])
+    except (KeyError, TypeError, RuntimeError, IndexError) as exc:
+        raise fail(f"corrupt policy ({type(exc).__name__}: {exc})") from None
+    first = next(m for m in actor.net if isinstance(m, nn.Linear))
+    if first.in_features != spec.observation_size or actor.action_low.shape[0] != spec.action_dim:
+        raise fail(
+            f"actor maps {first.in_features} inputs to {actor.action_low.shape[0]} actions; "
+            f"the {saved_robot} task has {spec.observation_size} and {spec.action_dim}"
+        )
+    bounds = (actor.action_low.tolist(), actor.action_high.tolist())
+    if not np.allclose(bounds, spec.action_bounds()):
+        raise fail(f"actor's action bounds {bounds} differ from the task's")
+    if not all(torch.isfinite(t).all() for t in actor.state_dict().values()):
+        raise fail("corrupt policy (non-finite weights)")
+    actor.eval()
+    return Policy(actor=actor, spec=spec, training=training, path=path)
+
+
+class _DeployedActor(nn.Module):
+    """Normalised observations → actions in physical units (scaling folded in)."""
+
+    def __init__(self, actor: Actor) -> None:
+        super().__init__()
+        self.actor = actor
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.actor.to_env(self.actor(obs))
+
+
+def export_torchscript(policy: Policy, path: Path) -> None:
+    """Write the policy as a TorchScript module ``obs (B, obs_dim) -> action (B,
+    action_dim)`` [physical units]; load it with ``torch.jit.load`` alone."""
+    example = torch.zeros(1, policy.spec.observation_size)
+    # Tracing is exact here: the actor is a fixed chain of affine maps and activations.
+    traced = torch.jit.trace(_DeployedActor(policy.actor).eval(), example)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    traced.save(str(path))
