@@ -2,17 +2,19 @@
 
 The vehicle is a reduced-order closed-loop model of "autopilot + airframe":
 
-- aerial: the commanded forward speed [m/s], climb rate [m/s] and yaw rate (the action's
-  Δyaw over one control period) [rad/s] are each tracked through a first-order lag
+- aerial: the commanded forward speed [m/s], climb rate [m/s] and yaw rate [rad/s] (what
+  :func:`policy.actions.action_to_setpoint` asks of the autopilot, read off it as an
+  affine map, :func:`command_map`) are each tracked through a first-order lag
   ``dx/dt = (x_cmd − x) / τ``; the body stays level;
 - terrestrial: a unicycle whose linear speed [m/s] and yaw rate [rad/s] track the command
-  through first-order lags.
+  the same way, the speed command slewed first as the rover's controller does.
 
-Over sub-steps of ``VehicleModel.substep_s`` the lags are stepped exactly (command held
-over the sub-step) and position and yaw trapezoidally. :data:`AERIAL_MODEL`'s time
-constants are identified against the full stack by :mod:`policy.identify` (seed 1, ground
-truth, rounded); :data:`TERRESTRIAL_MODEL`'s are PLACEHOLDERS, physically plausible values
-not yet identified.
+A new command takes effect after the model's dead time (the previous one holds until
+then, :class:`VehicleModel`). Over sub-steps of about ``VehicleModel.substep_s`` the lags
+are stepped exactly (command held over the sub-step, a slewed one at its mean) and
+position and yaw trapezoidally. Both models are identified against the full stack by
+:mod:`policy.identify` (seed 1, ground truth, rounded; residuals at
+:data:`AERIAL_MODEL` and :data:`TERRESTRIAL_MODEL`).
 
 LIDAR: :class:`sitl.lidar.Lidar` over :class:`sitl.geometry.NumpyGeometry`, with the
 range noise drawn from each env's own stream so a batch of N reproduces N single envs.
@@ -39,7 +41,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from policy.observation import arena_diagonal_m, build_observation
+from policy.actions import action_to_setpoint
+from policy.observation import build_observation, distance_normaliser_m
 from policy.tasks import TASKS, Robot, StepResult, TaskSpec, evaluate
 from sitl.geometry import NumpyGeometry
 from sitl.lidar import Lidar
@@ -51,33 +54,101 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class VehicleModel:
-    """First-order closed-loop response of the vehicle to its commands.
+    """Closed-loop response of the vehicle to its commands: dead time, slew, first-order lag.
+
+    A new command takes effect ``delay_s`` into its control period (the previous one holds
+    until then). The forward speed command's magnitude then grows at most at
+    ``max_accel_mps2`` (drops at once), as the rover's speed setpoint slew does; each of
+    speed, climb rate and yaw rate follows its command through a first-order lag.
 
     Attributes:
         tau_speed_s: forward (linear) speed time constant [s].
         tau_climb_s: climb rate time constant [s] (aerial only).
         tau_yaw_rate_s: yaw rate time constant [s].
-        substep_s: integration step [s]; the control period is split into whole sub-steps.
+        delay_s: dead time of every command [s]; shorter than the control period.
+        max_accel_mps2: slew limit of the speed command [m/s²]; ``inf``: none.
+        substep_s: integration step [s]; the control period after the dead time is split
+            into whole sub-steps.
     """
 
     tau_speed_s: float
     tau_climb_s: float
     tau_yaw_rate_s: float
+    delay_s: float = 0.0
+    max_accel_mps2: float = math.inf
     substep_s: float = 0.05
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            if not getattr(self, f.name) > 0:
-                raise ValueError(f"VehicleModel.{f.name} must be positive")
+        for name in ("tau_speed_s", "tau_climb_s", "tau_yaw_rate_s", "max_accel_mps2", "substep_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"VehicleModel.{name} must be positive")
+        if not 0 <= self.delay_s < math.inf:
+            raise ValueError("VehicleModel.delay_s must be finite and not negative")
 
 
-AERIAL_MODEL = VehicleModel(tau_speed_s=0.71, tau_climb_s=0.13, tau_yaw_rate_s=0.14)
-"""Copter time constants [s], fitted by ``python -m policy.identify`` (seed 1)."""
+AERIAL_MODEL = VehicleModel(tau_speed_s=0.63, tau_climb_s=0.08, tau_yaw_rate_s=0.07, delay_s=0.076)
+"""The copter's response, fitted by ``python -m policy.identify`` (seed 1, rounded). Step
+residuals (RMS / step): speed 5.7 %, yaw rate 3.4 %; a first-order lag alone: 6.8 % and
+5.8 %. The climb residual (48 % either way) is the full stack's vertical drift (its
+vertical velocity estimate is biased by up to ~0.1 m/s), not a dynamic a lag could fit."""
 
-TERRESTRIAL_MODEL = VehicleModel(tau_speed_s=0.1, tau_climb_s=0.1, tau_yaw_rate_s=0.1)
-"""Placeholder rover time constants [s] (TurtleBot3-class wheel loop), to be identified."""
+TERRESTRIAL_MODEL = VehicleModel(
+    tau_speed_s=0.024, tau_climb_s=0.024, tau_yaw_rate_s=0.024, delay_s=0.02, max_accel_mps2=0.5
+)
+"""The rover's response, fitted by ``python -m policy.identify`` (seed 1, rounded): the
+commander's 20 ms, the controller's speed slew (``RD_MAX_ACCEL``) and the wheel loop's lag.
+Step residuals: speed 0.28 %, yaw rate 0.34 %; a first-order lag alone: 6.5 % and 2.7 %.
+``tau_climb_s`` is unused."""
 
 MODELS: dict[Robot, VehicleModel] = {"aerial": AERIAL_MODEL, "terrestrial": TERRESTRIAL_MODEL}
+
+
+Segment = tuple[float, bool, float, float, float]
+
+
+def integration_segments(model: VehicleModel, control_period_s: float) -> list[Segment]:
+    """One control period as (duration [s], previous command still in force, speed,
+    climb and yaw-rate lag gains ``1 − exp(−dt/τ)``): the dead time, then whole sub-steps."""
+    if model.delay_s >= control_period_s:
+        raise ValueError(f"delay {model.delay_s} s is not shorter than the control period")
+    rest = control_period_s - model.delay_s
+    durations = [(model.delay_s, True)] if model.delay_s > 0 else []
+    substeps = max(1, round(rest / model.substep_s))
+    durations += [(rest / substeps, False)] * substeps
+
+    def gain(dt: float, tau: float) -> float:
+        return 1.0 - math.exp(-dt / tau)
+
+    m = model
+    return [
+        (dt, delayed, gain(dt, m.tau_speed_s), gain(dt, m.tau_climb_s), gain(dt, m.tau_yaw_rate_s))
+        for dt, delayed in durations
+    ]
+
+
+def command_map(spec: TaskSpec) -> tuple[Array, Array]:
+    """``(offset, matrix)`` with ``offset + actions @ matrix`` the (forward speed [m/s],
+    climb rate [m/s], yaw rate [rad/s]) that :func:`policy.actions.action_to_setpoint`
+    asks for, batched: read off that mapping, which is affine, at zero and the unit
+    actions (and checked at the bounds)."""
+
+    def command(action: Array) -> Array:
+        sp = action_to_setpoint(spec, action)
+        assert sp.velocity is not None and sp.frame == "body"
+        if sp.velocity[1] != 0:
+            raise ValueError("the fast model has no sideways velocity")
+        return np.array([sp.velocity[0], -sp.velocity[2], sp.yaw_rate_rad_s])
+
+    offset = command(np.zeros(spec.action_dim))
+    matrix = np.stack([command(row) - offset for row in np.eye(spec.action_dim)])
+    for bound in spec.action_bounds():
+        if not np.allclose(offset + bound @ matrix, command(bound), rtol=1e-12, atol=1e-12):
+            raise ValueError("action_to_setpoint is not affine: the fast model cannot batch it")
+    return offset, matrix
+
+
+NOISE_BLOCK_SCANS = 32
+"""LIDAR noise is drawn for this many scans at a time, per env."""
 
 
 def fresh_seed() -> int:
@@ -107,20 +178,24 @@ class FastNavCore:
             )
         self.model = model or MODELS[spec.robot]
         self.num_envs = n = num_envs
-        self.diagonal_m = arena_diagonal_m(spec, self.world)
+        self.diagonal_m = distance_normaliser_m(spec)
         quiet = dataclasses.replace(spec.lidar, noise_std_m=0.0)
         self._lidar = Lidar(quiet, NumpyGeometry(self.world), np.random.default_rng(0))
-        self._substeps = max(1, round(spec.control_period_s / self.model.substep_s))
+        self._command_map = command_map(spec)
+        self._segments = integration_segments(self.model, spec.control_period_s)
         self.position = np.zeros((n, 3))
         self.yaw = np.zeros(n)
         self.speed = np.zeros(n)
         self.climb = np.zeros(n)
         self.yaw_rate = np.zeros(n)
+        self.speed_command = np.zeros(n)
         self.goal = np.zeros((n, 3))
         self.previous_action = np.zeros((n, spec.action_dim))
         self.steps = np.zeros(n, dtype=np.int64)
         self._episode_rngs: list[np.random.Generator] = [np.random.default_rng()] * n
         self._noise_rngs: list[np.random.Generator] = [np.random.default_rng()] * n
+        self._noise_block = np.empty((n, NOISE_BLOCK_SCANS, spec.lidar.beams))
+        self._noise_next = NOISE_BLOCK_SCANS  # the block is used up: draw a new one
         self._seeded = False
 
     def seed(self, seeds: Sequence[int]) -> None:
@@ -129,12 +204,32 @@ class FastNavCore:
             raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
         self._episode_rngs = [rng_stream(int(s), "policy.episodes") for s in seeds]
         self._noise_rngs = [rng_stream(int(s), "policy.lidar_noise") for s in seeds]
+        self._noise_next = NOISE_BLOCK_SCANS
         self._seeded = True
 
     @property
     def seeded(self) -> bool:
         """Whether :meth:`seed` has been called."""
         return self._seeded
+
+    def rng_state(self) -> dict[str, Any]:
+        """Every env's random streams, for an exact resume (:meth:`set_rng_state`)."""
+        return {
+            "episodes": [g.bit_generator.state for g in self._episode_rngs],
+            "noise": [g.bit_generator.state for g in self._noise_rngs],
+            "noise_block": self._noise_block.copy(),
+            "noise_next": self._noise_next,
+        }
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        """Continue from an :meth:`rng_state`; the envs count as seeded."""
+        self.seed([0] * self.num_envs)
+        for g, saved in zip(self._episode_rngs, state["episodes"], strict=True):
+            g.bit_generator.state = saved
+        for g, saved in zip(self._noise_rngs, state["noise"], strict=True):
+            g.bit_generator.state = saved
+        self._noise_block[...] = state["noise_block"]
+        self._noise_next = state["noise_next"]
 
     def reset_envs(self, indices: NDArray[np.intp]) -> None:
         """New episodes for the listed envs: start, goal and yaw from their streams."""
@@ -144,6 +239,7 @@ class FastNavCore:
             self.position[i], self.goal[i] = start, goal
             self.yaw[i] = rng.uniform(-math.pi, math.pi)
         self.speed[indices] = self.climb[indices] = self.yaw_rate[indices] = 0.0
+        self.speed_command[indices] = 0.0
         self.previous_action[indices] = 0.0
         self.steps[indices] = 0
 
@@ -161,25 +257,22 @@ class FastNavCore:
 
     def advance(self, actions: Array, moving: NDArray[np.bool_]) -> None:
         """Fly or drive the ``moving`` envs through one control period of ``actions``."""
-        m, spec = self.model, self.spec
-        aerial = spec.altitude_limits_m is not None
-        speed_cmd = actions[:, 0]
-        if aerial:
-            climb_cmd = actions[:, 1]
-            yaw_rate_cmd = actions[:, 2] / spec.control_period_s
-        else:
-            climb_cmd = np.zeros(self.num_envs)
-            yaw_rate_cmd = actions[:, 1]
-        dt = spec.control_period_s / self._substeps
-        gain_v, gain_c, gain_r = (
-            1.0 - math.exp(-dt / t) for t in (m.tau_speed_s, m.tau_climb_s, m.tau_yaw_rate_s)
-        )
-        pos, yaw, v, c, r = (
-            self.position[moving], self.yaw[moving], self.speed[moving],
-            self.climb[moving], self.yaw_rate[moving],
-        )  # fmt: skip
-        v_cmd, c_cmd, r_cmd = speed_cmd[moving], climb_cmd[moving], yaw_rate_cmd[moving]
-        for _ in range(self._substeps):
+        m = self.model
+        idx: slice | NDArray[np.intp] = slice(None) if moving.all() else np.flatnonzero(moving)
+        offset, matrix = self._command_map
+        command = offset + actions[idx] @ matrix  # (forward, climb, yaw rate)
+        before = offset + self.previous_action[idx] @ matrix
+        pos, yaw = self.position[idx], self.yaw[idx]
+        v, c, r, u = self.speed[idx], self.climb[idx], self.yaw_rate[idx], self.speed_command[idx]
+        slewed = math.isfinite(m.max_accel_mps2)
+        for dt, delayed, gain_v, gain_c, gain_r in self._segments:
+            v_cmd, c_cmd, r_cmd = (before if delayed else command).T
+            if slewed:
+                step = m.max_accel_mps2 * dt
+                u_new = np.where(
+                    np.abs(v_cmd) > np.abs(u), np.clip(v_cmd, u - step, u + step), v_cmd
+                )
+                v_cmd, u = 0.5 * (u + u_new), u_new  # the ramp's mean over the sub-step
             v_new = v + gain_v * (v_cmd - v)
             c_new = c + gain_c * (c_cmd - c)
             r_new = r + gain_r * (r_cmd - r)
@@ -190,23 +283,37 @@ class FastNavCore:
             pos[:, 2] -= 0.5 * (c + c_new) * dt
             yaw = yaw + 0.5 * (r + r_new) * dt
             v, c, r = v_new, c_new, r_new
-        self.position[moving] = pos
-        self.yaw[moving] = np.mod(yaw + math.pi, 2 * math.pi) - math.pi
-        self.speed[moving], self.climb[moving], self.yaw_rate[moving] = v, c, r
-        self.previous_action[moving] = actions[moving]
-        self.steps[moving] += 1
+        self.position[idx] = pos
+        self.yaw[idx] = np.mod(yaw + math.pi, 2 * math.pi) - math.pi
+        self.speed[idx], self.climb[idx], self.yaw_rate[idx] = v, c, r
+        self.speed_command[idx] = u if slewed else command[:, 0]
+        self.previous_action[idx] = actions[idx]
+        self.steps[idx] += 1
+
+    def _next_noise(self) -> Array:
+        """The LIDAR range noise (N, beams) of the next scan [m].
+
+        Every env scans once per :meth:`sense`, so all envs are always at the same scan of
+        their streams: noise is drawn in blocks of :data:`NOISE_BLOCK_SCANS` scans, one
+        call per env and block, and the block's rows are the very values one draw per
+        scan would give (``normal(0, σ)`` is ``σ·standard_normal``, element by element).
+        """
+        if self._noise_next == NOISE_BLOCK_SCANS:
+            block = self._noise_block
+            for i, rng in enumerate(self._noise_rngs):
+                rng.standard_normal(out=block[i].reshape(-1))
+            block *= self.spec.lidar.noise_std_m
+            self._noise_next = 0
+        noise = self._noise_block[:, self._noise_next]
+        self._noise_next += 1
+        return noise
 
     def sense(self) -> tuple[NDArray[np.float32], dict[str, Array]]:
         """Scan every env's LIDAR (with its own noise) and build the observations."""
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        rotations = np.zeros((self.num_envs, 3, 3))
-        rotations[:, 0, 0], rotations[:, 0, 1] = c, -s
-        rotations[:, 1, 0], rotations[:, 1, 1] = s, c
-        rotations[:, 2, 2] = 1.0
-        ranges = self._lidar.scan(self.position, rotations)
+        ranges = self._lidar.scan_level(self.position, self.yaw)
         p = self.spec.lidar
         if p.noise_std_m > 0:
-            noise = np.stack([g.normal(0.0, p.noise_std_m, p.beams) for g in self._noise_rngs])
+            noise = self._next_noise()
             hit = ranges < p.max_range_m
             ranges = np.where(hit, np.clip(ranges + noise, p.min_range_m, p.max_range_m), ranges)
         return build_observation(

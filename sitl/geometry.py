@@ -70,6 +70,12 @@ class NumpyGeometry:
                 for b in boxes
             ]
         ).reshape(-1, 7)
+        # Per-world constants of :meth:`cast_fans`: boxes whose axes are north and east
+        # (the walls, unrotated obstacles) skip the rotation into their frame.
+        self._fan_cyl = (self._cyl[:, 0], self._cyl[:, 1], self._cyl[:, 2] ** 2, self._cyl[:, 3])
+        aligned = (self._box[:, 4] == 1.0) & (self._box[:, 5] == 0.0)
+        self._fan_aligned = self._box[aligned]
+        self._fan_rotated = self._box[~aligned]
 
     def cast_rays(self, origins: Array, directions: Array, max_range: float) -> Array:
         origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
@@ -82,6 +88,63 @@ class NumpyGeometry:
             if len(self._box):
                 best = np.minimum(best, self._box_hits(origins, directions).min(axis=1))
         best[best > max_range] = np.inf
+        return best
+
+    def cast_fans(self, origins: Array, directions_xy: Array, max_range: float) -> Array:
+        """Distances (N, B) along B horizontal unit directions (N, B, 2) (north, east)
+        from each of N origins (N, 3) [m], ``inf`` where nothing lies within ``max_range``.
+
+        The same answer as :meth:`cast_rays` on the N·B rays (with z = 0 directions), to
+        rounding, for a LIDAR fan of level vehicles: horizontal rays never meet the
+        ground or a cylinder's cap, and everything that depends on the origin alone is
+        computed once per origin and primitive rather than per ray. Rays parallel to a
+        box face (a zero component in the box's frame, where the slab test would divide
+        0 by 0) are handed to :meth:`cast_rays`.
+        """
+        o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+        d = np.asarray(directions_xy, dtype=np.float64).reshape(len(o), -1, 2)
+        # Primitives along axis 0, so that the nearest hit is an elementwise minimum over
+        # contiguous (N, B) slabs: per-origin terms are (K, N, 1), per-ray terms (N, B).
+        dx, dy = d[:, :, 0], d[:, :, 1]
+        px, py, pz = o[:, 0:1], o[:, 1:2], o[:, 2:3]  # (N, 1)
+        best = np.full(d.shape[:2], np.inf)
+        degenerate = (dx == 0) | (dy == 0) if len(self._fan_aligned) else best < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if len(self._cyl):
+                cx, cy, r2, h = (k[:, None, None] for k in self._fan_cyl)
+                # −b of the quadratic (unit direction: a = 1) and c, per origin; a
+                # cylinder the origin is inside of, or whose height it is not at, is
+                # never entered by a horizontal ray (c = inf: no real root).
+                nox, noy = cx - px, cy - py  # (C, N, 1)
+                c = nox * nox + noy * noy - r2
+                c[(c < 0) | (pz < -h) | (pz > 0)] = np.inf
+                nb = nox * dx + noy * dy  # (C, N, B)
+                t = nb - np.sqrt(nb * nb - c)
+                best = np.minimum(best, np.where(t >= 0, t, np.inf).min(axis=0))
+            for boxes, aligned in ((self._fan_aligned, True), (self._fan_rotated, False)):
+                if not len(boxes):
+                    continue
+                bx, by, hx, hy, cos_yaw, sin_yaw, h = (boxes[:, k, None, None] for k in range(7))
+                rx, ry = px - bx, py - by  # (K, N, 1)
+                if aligned:
+                    lx, ly, inv_x, inv_y = rx, ry, 1.0 / dx, 1.0 / dy
+                else:
+                    lx, ly = cos_yaw * rx + sin_yaw * ry, cos_yaw * ry - sin_yaw * rx
+                    ldx, ldy = cos_yaw * dx + sin_yaw * dy, cos_yaw * dy - sin_yaw * dx
+                    degenerate |= ((ldx == 0) | (ldy == 0)).any(axis=0)
+                    inv_x, inv_y = 1.0 / ldx, 1.0 / ldy
+                t1, t2 = (-hx - lx) * inv_x, (hx - lx) * inv_x
+                t3, t4 = (-hy - ly) * inv_y, (hy - ly) * inv_y
+                near = np.maximum(np.maximum(np.minimum(t1, t2), np.minimum(t3, t4)), 0.0)
+                far = np.minimum(np.maximum(t1, t2), np.maximum(t3, t4))
+                # The z slab, for a horizontal ray: inside it or never.
+                near[np.broadcast_to(np.abs(pz + h / 2) > h / 2, near.shape)] = np.inf
+                best = np.minimum(best, np.where(near <= far, near, np.inf).min(axis=0))
+        best[best > max_range] = np.inf
+        if degenerate.any():
+            rows, beams = np.nonzero(degenerate)
+            flat = np.column_stack([d[rows, beams], np.zeros(len(rows))])
+            best[rows, beams] = self.cast_rays(o[rows], flat, max_range)
         return best
 
     @staticmethod

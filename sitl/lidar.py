@@ -103,11 +103,46 @@ class Lidar:
         ranges = self.geometry.cast_rays(
             np.repeat(origins, beams, axis=0), directions.reshape(-1, 3), p.max_range_m
         ).reshape(n, beams)
+        return self._measure(ranges)
+
+    def scan_level(
+        self, positions_ned: NDArray[np.float64], yaw_rad: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """:meth:`scan` of N level vehicles at positions (N, 3) with headings (N,) [rad].
+
+        The beams are then horizontal, and an engine that casts horizontal fans
+        (:meth:`sitl.geometry.NumpyGeometry.cast_fans`) answers several times faster than
+        with N·B general rays; the ranges are the same to rounding.
+        """
+        p = self.params
+        positions_ned = np.asarray(positions_ned, dtype=np.float64).reshape(-1, 3)
+        yaw = np.asarray(yaw_rad, dtype=np.float64).reshape(-1, 1)
+        c, s = np.cos(yaw), np.sin(yaw)
+        mx, my, mz = self._mount.tolist()
+        origins = positions_ned + np.column_stack([c * mx - s * my, s * mx + c * my, c * 0 + mz])
+        bx, by = self._beams_frd[:, 0], self._beams_frd[:, 1]
+        directions = np.stack([c * bx - s * by, s * bx + c * by], axis=2)  # (N, B, 2)
+        cast_fans = getattr(self.geometry, "cast_fans", None)
+        if cast_fans is not None:
+            ranges = cast_fans(origins, directions, p.max_range_m)
+        else:
+            flat = np.concatenate([directions, np.zeros((*directions.shape[:2], 1))], axis=2)
+            ranges = self.geometry.cast_rays(
+                np.repeat(origins, p.beams, axis=0), flat.reshape(-1, 3), p.max_range_m
+            ).reshape(len(origins), p.beams)
+        return self._measure(ranges)
+
+    def _measure(self, ranges: NDArray[np.float64]) -> NDArray[np.float64]:
+        """True distances (``inf``: no return) to what the sensor reports: noise on the
+        returns, clipped to the measurable span; no return reads ``max_range_m``."""
+        p = self.params
         hit = np.isfinite(ranges)
         if p.noise_std_m > 0:
             ranges = ranges + self._rng.normal(0.0, p.noise_std_m, size=ranges.shape)
-        ranges = np.where(hit, np.clip(ranges, p.min_range_m, p.max_range_m), p.max_range_m)
-        return ranges
+        measured: NDArray[np.float64] = np.where(
+            hit, np.clip(ranges, p.min_range_m, p.max_range_m), p.max_range_m
+        )
+        return measured
 
     def poll(self, state: VehicleState) -> LidarScan | None:
         """A sweep when one is due at the sensor rate, else ``None``."""

@@ -12,8 +12,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import policy  # noqa: F401  (registers the envs)
 from policy.envs import AerialNavEnv, TerrestrialNavEnv
-from policy.fast_env import AERIAL_MODEL, FastNavVectorEnv
-from policy.identify import fit_first_order, identify_copter
+from policy.fast_env import FastNavCore, FastNavVectorEnv
 from policy.tasks import AERIAL, TERRESTRIAL, Outcome, Robot
 
 ENVS = [AerialNavEnv, TerrestrialNavEnv]
@@ -25,12 +24,10 @@ def test_env_checkers(cls: type[AerialNavEnv] | type[TerrestrialNavEnv]) -> None
     sb3_check_env(cls(), warn=False)
 
 
-def test_registered_and_full_not_yet() -> None:
+def test_registered() -> None:
     env = gym.make("navstack/TerrestrialNav-v0", world="terrestrial-unknown")
     assert env.observation_space.shape == (14,)
     assert gym.make("navstack/AerialNav-v0").observation_space.shape == (26,)
-    with pytest.raises(NotImplementedError, match="fidelity='full'"):
-        AerialNavEnv(fidelity="full")
     with pytest.raises(ValueError, match="not aerial"):
         AerialNavEnv(world="terrestrial-train")
 
@@ -85,10 +82,15 @@ def test_vector_equals_single_envs(robot: Robot) -> None:
     assert endings >= 2, "the rollout should cross episode boundaries"
 
 
+def _core(env: AerialNavEnv | TerrestrialNavEnv) -> FastNavCore:
+    assert env.fast is not None
+    return env.fast
+
+
 def _crafted(cls: type[AerialNavEnv] | type[TerrestrialNavEnv]) -> AerialNavEnv | TerrestrialNavEnv:
     env = cls()
     env.reset(seed=0)
-    core = env.core
+    core = _core(env)
     core.position[0] = [0.0, 0.0, -2.0 if cls is AerialNavEnv else 0.0]
     core.goal[0] = [-1.5 if cls is AerialNavEnv else -0.9, 0.0, core.position[0, 2]]
     core.yaw[0] = np.pi  # facing the goal, due south
@@ -108,16 +110,16 @@ def test_env_branches(cls: type[AerialNavEnv] | type[TerrestrialNavEnv]) -> None
     idle = [0.0] * spec.action_dim
     env = _crafted(cls)
     assert _step(env, idle) == (0.0, False, False, Outcome.NONE)
-    env.core.goal[0] = env.core.position[0] + [0.1, 0.0, 0.0]
+    _core(env).goal[0] = _core(env).position[0] + [0.1, 0.0, 0.0]
     assert _step(env, idle) == (spec.success_reward, True, False, Outcome.SUCCESS)
     env = _crafted(cls)
-    env.core.steps[0] = spec.max_steps - 1
+    _core(env).steps[0] = spec.max_steps - 1
     assert _step(env, idle) == (spec.failure_reward, False, True, Outcome.TIMEOUT)
     # Facing a wall from close up: the LIDAR sees it first.
     env = _crafted(cls)
-    half = env.core.world.half_size
-    env.core.position[0, :2] = [half - spec.lidar_collision_m + 0.05, 0.0]
-    env.core.yaw[0] = 0.0
+    half = _core(env).world.half_size
+    _core(env).position[0, :2] = [half - spec.lidar_collision_m + 0.05, 0.0]
+    _core(env).yaw[0] = 0.0
     assert _step(env, idle) == (spec.failure_reward, True, False, Outcome.COLLISION)
 
 
@@ -125,9 +127,9 @@ def test_contact_in_lidar_blind_sector() -> None:
     """Contact ends the episode even where no beam sees it: the aerial LIDAR's 90° gap
     behind, with a cylinder (r 0.6 m at (2, 2)) 0.25 m from the body centre."""
     env = _crafted(AerialNavEnv)
-    env.core.position[0, :2] = [2.85, 2.0]
-    env.core.yaw[0] = 0.0  # facing north, the cylinder due south
-    ranges = env.core.sense()[1]["ranges_m"]
+    _core(env).position[0, :2] = [2.85, 2.0]
+    _core(env).yaw[0] = 0.0  # facing north, the cylinder due south
+    ranges = _core(env).sense()[1]["ranges_m"]
     assert ranges.min() >= AERIAL.lidar_collision_m
     assert _step(env, [0.0, 0.0, 0.0]) == (-20.0, True, False, Outcome.COLLISION)
 
@@ -135,8 +137,8 @@ def test_contact_in_lidar_blind_sector() -> None:
 def test_aerial_altitude_limits() -> None:
     for z, climb in ((-0.11, -0.25), (-4.79, 0.25)):
         env = _crafted(AerialNavEnv)
-        env.core.position[0, 2] = env.core.goal[0, 2] = z
-        env.core.climb[0] = climb
+        _core(env).position[0, 2] = _core(env).goal[0, 2] = z
+        _core(env).climb[0] = climb
         assert _step(env, [0.0, climb, 0.0]) == (-20.0, True, False, Outcome.COLLISION)
 
 
@@ -144,8 +146,8 @@ def test_vehicle_tracks_commands() -> None:
     env = _crafted(TerrestrialNavEnv)
     for _ in range(20):
         env.step(np.array([0.2, 0.1], dtype=np.float32))
-    assert env.core.speed[0] == pytest.approx(0.2, rel=1e-3)
-    assert env.core.yaw_rate[0] == pytest.approx(0.1, rel=1e-3)
+    assert _core(env).speed[0] == pytest.approx(0.2, rel=1e-3)
+    assert _core(env).yaw_rate[0] == pytest.approx(0.1, rel=1e-3)
     with pytest.raises(ValueError, match="non-finite"):
         env.step(np.array([np.nan, 0.0], dtype=np.float32))
 
@@ -165,15 +167,3 @@ def test_throughput() -> None:
             rate = n * steps / (time.perf_counter() - t0)
             lines.append(f"{robot:11s} N={n:3d}: {rate:9.0f} env-steps/s")
     print("\nfast env throughput\n" + "\n".join(lines))
-
-
-def test_first_order_fit_recovers_tau() -> None:
-    t = np.arange(1, 151, dtype=np.float64) * 0.02
-    y: np.ndarray = 0.1 + (1.0 - 0.1) * (1.0 - np.exp(-t / 0.35))
-    assert fit_first_order(t, y, 0.1, 1.0) == pytest.approx(0.35, abs=0.006)
-
-
-def test_aerial_defaults_match_identification() -> None:
-    fitted = identify_copter(seed=1)
-    for name in ("tau_speed_s", "tau_climb_s", "tau_yaw_rate_s"):
-        assert getattr(fitted, name) == pytest.approx(getattr(AERIAL_MODEL, name), abs=0.01)

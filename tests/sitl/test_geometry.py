@@ -110,3 +110,29 @@ def test_rotated_box_is_rotated_the_same_way_in_both_engines() -> None:
         np.testing.assert_allclose(theirs, [1.2], atol=TOLERANCE_M)
     finally:
         bullet_engine.close()
+
+
+def test_horizontal_fans_agree_with_general_rays_and_bullet(engines) -> None:
+    """The LIDAR fast path (:meth:`NumpyGeometry.cast_fans`): the general caster's answer
+    to rounding, and pybullet's to a millimetre, from anywhere in and above the arena,
+    including beams exactly parallel to the walls (handed to the general caster)."""
+    numpy_engine, bullet_engine = engines
+    origins, _ = random_free_rays(numpy_engine, 500, seed=2)
+    rng = np.random.default_rng(3)
+    angles = rng.uniform(-np.pi, np.pi, (len(origins), 16))
+    angles[:50] = np.arange(16) * (np.pi / 2)  # along the walls' axes: cos or sin exactly 0
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=2)
+    directions[:50] = np.round(directions[:50])
+    fans = numpy_engine.cast_fans(origins, directions, MAX_RANGE_M)
+    flat_origins = np.repeat(origins, 16, axis=0)
+    flat = np.concatenate([directions, np.zeros((*directions.shape[:2], 1))], axis=2)
+    general = numpy_engine.cast_rays(flat_origins, flat.reshape(-1, 3), MAX_RANGE_M)
+    theirs = bullet_engine.cast_rays(flat_origins, flat.reshape(-1, 3), MAX_RANGE_M)
+    ours = fans.reshape(-1)
+    assert np.isfinite(ours).sum() > len(ours) // 2
+    np.testing.assert_array_equal(np.isinf(ours), np.isinf(general))
+    hit = np.isfinite(ours)
+    np.testing.assert_allclose(ours[hit], general[hit], rtol=0, atol=1e-9)
+    with np.errstate(invalid="ignore"):
+        differ = ~((np.isinf(ours) & np.isinf(theirs)) | (np.abs(ours - theirs) <= TOLERANCE_M))
+    assert differ.sum() <= 2  # grazes only, as for the general caster

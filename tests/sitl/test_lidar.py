@@ -130,3 +130,23 @@ def test_bad_parameters_are_refused() -> None:
         LidarParams(min_range_m=5.0, max_range_m=3.0)
     with pytest.raises(ValueError, match="beams"):
         LidarParams(beams=0)
+
+
+@pytest.mark.parametrize(
+    ("world", "params"),
+    [("aerial-train", AERIAL_LIDAR), ("terrestrial-unknown", TERRESTRIAL_LIDAR)],
+)
+def test_level_scan_equals_general_scan(world: str, params: LidarParams) -> None:
+    lidar = lidar_in(world, noiseless(params))
+    rng = np.random.default_rng(4)
+    h = load_world(world).half_size
+    positions = np.column_stack([rng.uniform(-h, h, (64, 2)), -rng.uniform(0.0, 4.0, 64)])
+    yaws = rng.uniform(-np.pi, np.pi, 64)
+    yaws[:4] = [0.0, np.pi / 2, np.pi, -np.pi / 2]
+    rotations = np.stack([dcm_from_quat(quat_from_euler(0.0, 0.0, y)) for y in yaws])
+    np.testing.assert_allclose(
+        lidar.scan_level(positions, yaws), lidar.scan(positions, rotations), rtol=0, atol=1e-9
+    )
+    noisy = lidar_in(world, params, seed=5).scan_level(positions, yaws)
+    again = lidar_in(world, params, seed=5).scan_level(positions, yaws)
+    np.testing.assert_array_equal(noisy, again)

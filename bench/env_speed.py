@@ -1,0 +1,97 @@
+"""Environment throughput, measured in one run (a benchmark: printed, never asserted).
+
+For each task and N in (1, 64, 256): env-steps per second of the fast batched env
+(:class:`policy.fast_env.FastNavVectorEnv`) and of its peer measured beside it, Gymnasium's
+``SyncVectorEnv`` of N single fast envs (:class:`policy.envs.AerialNavEnv` /
+``TerrestrialNavEnv``), with their ratio. Both take the same seeded random actions and
+autoreset on the next step.
+
+    python bench/env_speed.py [--seconds S]
+
+Each row of the table is one :class:`Row`; a further fidelity level adds a function that
+returns its rows and one line in :func:`main`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from policy.envs import AerialNavEnv, TerrestrialNavEnv
+from policy.fast_env import FastNavVectorEnv
+from policy.tasks import TASKS, Robot
+
+ROBOTS: tuple[Robot, ...] = ("aerial", "terrestrial")
+SIZES = (1, 64, 256)
+
+
+@dataclass(frozen=True)
+class Row:
+    """One line of the table: what was measured, its rate and its peer's (if any)."""
+
+    label: str
+    rate: float
+    peer_label: str = ""
+    peer_rate: float = float("nan")
+
+
+def steps_per_second(env: Any, num_envs: int, robot: Robot, seconds: float) -> float:
+    """Env-steps/s of a vector env stepped with seeded random actions for ``seconds``."""
+    low, high = TASKS[robot].action_bounds()
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(low, high, (64, num_envs, len(low))).astype(np.float32)
+    env.reset(seed=0)
+    for k in range(3):  # warm up
+        env.step(actions[k])
+    steps, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        for k in range(8):
+            env.step(actions[(steps + k) % len(actions)])
+        steps += 8
+    return steps * num_envs / elapsed
+
+
+def single_env(robot: Robot) -> Callable[[], gym.Env[Any, Any]]:
+    cls = AerialNavEnv if robot == "aerial" else TerrestrialNavEnv
+    return cls
+
+
+def fast_rates(seconds: float) -> list[Row]:
+    """The fast env against SyncVectorEnv of N single fast envs, per task and N."""
+    rows = []
+    for robot in ROBOTS:
+        for n in SIZES:
+            fast = steps_per_second(FastNavVectorEnv(robot, n), n, robot, seconds)
+            sync = gym.vector.SyncVectorEnv(
+                [single_env(robot)] * n, autoreset_mode=AutoresetMode.NEXT_STEP
+            )
+            peer = steps_per_second(sync, n, robot, seconds)
+            rows.append(Row(f"fast {robot:11s} N={n:3d}", fast, "SyncVectorEnv", peer))
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=1.0, help="time per measurement")
+    args = parser.parse_args()
+    rows: list[Row] = []
+    rows += fast_rates(args.seconds)
+    # Further levels add their rows here, e.g. ``rows += full_fidelity_rate(args.seconds)``.
+    print(f"{'':26s} {'env-steps/s':>12s}   {'peer':13s} {'env-steps/s':>12s}  ratio")
+    for row in rows:
+        peer = ""
+        if row.peer_label:
+            ratio = row.rate / row.peer_rate
+            peer = f"{row.peer_label:13s} {row.peer_rate:12,.0f}  {ratio:5.1f}x"
+        print(f"{row.label:26s} {row.rate:12,.0f}   {peer}")
+
+
+if __name__ == "__main__":
+    main()
