@@ -141,6 +141,40 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fly(args: argparse.Namespace) -> int:
+    from mission.offboard import run_fly
+
+    return run_fly(args)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from mission.demo import run_demo
+
+    return run_demo(args.vehicle, args.out, args.speedup)
+
+
+def _mission_test(args: argparse.Namespace) -> int:
+    from mission.scenarios import ScenarioError, bundled_scenarios, load_scenario, run_scenario
+
+    paths = args.scenarios or bundled_scenarios()
+    try:
+        scenarios = [load_scenario(Path(p)) for p in paths]
+    except (ScenarioError, OSError) as exc:
+        print(f"navstack mission-test: {exc}", file=sys.stderr)
+        return 2
+    results = []
+    for instance, scenario in enumerate(scenarios):
+        print(f"--- {scenario.name}")
+        work = args.out / scenario.name
+        results.append(run_scenario(scenario, work, instance=instance))
+    print("---")
+    for result in results:
+        print(result.line())
+    passed = sum(r.passed for r in results)
+    print(f"{passed}/{len(results)} scenarios passed")
+    return 0 if passed == len(results) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="navstack",
@@ -181,6 +215,38 @@ def build_parser() -> argparse.ArgumentParser:
     sitl.add_argument("--ground-truth", action="store_true", help="stream SIM_STATE")
     sitl.add_argument("--duration", type=float, help="stop after this much sim time [s]")
     sitl.set_defaults(handler=_sitl)
+
+    fly = commands.add_parser("fly", help="fly a policy over MAVLink as an offboard controller")
+    fly.add_argument(
+        "--connect", default="udpin:127.0.0.1:14540",
+        help="pymavlink URL (default: PX4's offboard API link of instance 0)",
+    )  # fmt: skip
+    fly.add_argument("--policy", type=Path, required=True, help="a policy file (.pt)")
+    goals = fly.add_mutually_exclusive_group(required=True)
+    goals.add_argument(
+        "--goal", action="append", help="X,Y[,Z]: north, east, altitude above home [m]"
+    )
+    goals.add_argument("--mission", type=Path, help="a .plan, QGC WPL 110 or TOML goal file")
+    fly.add_argument("--takeoff-alt", type=float, help="[m] (default: the first goal's)")
+    fly.add_argument("--heartbeat-timeout", type=float, default=30.0, help="[s]")
+    fly.set_defaults(handler=_fly)
+
+    demo = commands.add_parser(
+        "demo", help="SITL + offboard controller + bundled policy: three goals over MAVLink"
+    )
+    demo.add_argument("--vehicle", choices=("copter", "rover"), default="copter")
+    demo.add_argument("--out", type=Path, default=Path("navstack-demo"), help="output folder")
+    demo.add_argument("--speedup", type=float, help="sim seconds per wall second (default 10)")
+    demo.set_defaults(handler=_demo)
+
+    mission_test = commands.add_parser(
+        "mission-test", help="run SITL test missions (scenario files) and judge them"
+    )
+    mission_test.add_argument(
+        "scenarios", nargs="*", type=Path, help="scenario files (default: the bundled ones)"
+    )
+    mission_test.add_argument("--out", type=Path, default=Path("navstack-mission-test"))
+    mission_test.set_defaults(handler=_mission_test)
 
     train = commands.add_parser("train", help="train a TD3 agent with η-delayed updates")
     train.add_argument("--robot", choices=("aerial", "terrestrial"), required=True)

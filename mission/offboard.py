@@ -1,0 +1,500 @@
+"""The offboard controller: a trained policy flying a vehicle through MAVLink, as from a
+companion computer on a real PX4 drone or rover. This is ``navstack fly``.
+
+Sequence (PX4 offboard rules):
+
+1. wait for the vehicle's HEARTBEAT, then for health (SYS_STATUS pre-arm check bit,
+   a LOCAL_POSITION_NED and an OBSTACLE_DISTANCE); ask for the streams the policy needs
+   at the rates it needs (SET_MESSAGE_INTERVAL);
+2. arm (a refusal prints the vehicle's reason and ends with :data:`EXIT_REFUSED`); the
+   copter takes off to ``takeoff_alt`` and waits until it holds there;
+3. stream zero-velocity setpoints for :data:`PRESTREAM_S` *before* asking for OFFBOARD
+   (PX4 refuses OFFBOARD without a live stream);
+4. per goal, every control period of *vehicle* time (``time_boot_ms``, so a SITL faster
+   than real time is flown at its own pace): build the observation with the one shared
+   function (:func:`policy.observation.build_observation`) from LOCAL_POSITION_NED,
+   ATTITUDE and OBSTACLE_DISTANCE — the EKF's estimate, as on a real vehicle — run the
+   actor, and send its setpoint (:func:`policy.actions.action_to_setpoint`) as
+   SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_BODY_NED, re-sent at least every
+   :data:`RESEND_S` of vehicle time. The goal is reached when the estimate is inside the
+   task's arrival radius; a LIDAR range below the task's collision threshold, or the
+   task's step limit, fails it;
+5. at the end the copter lands and the rover holds; both disarm.
+
+Failures: a link silent for ``link_timeout_s`` is lost — the vehicle's own failsafe acts
+(PX4: HOLD after COM_OF_LOSS_T) — and the controller waits up to ``reconnect_s`` for it to
+come back, then takes OFFBOARD again and resumes the goal, or aborts with a message
+(:data:`EXIT_LINK_LOST`). A vehicle that leaves OFFBOARD by itself (a failsafe) aborts the
+flight (:data:`EXIT_FAILSAFE`). Ctrl-C lands the copter or holds the rover before exiting
+(:data:`EXIT_INTERRUPTED`). A NACKed command is reported with its result.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.geodesy import GeoReference
+from autopilot.modes import FlightMode
+from mission.files import GLOBAL_FRAMES
+from mission.files import Mission as MissionFile
+from mission.link import LinkError, Message, VehicleLink, mavlink
+from policy.actions import action_to_setpoint
+from policy.observation import build_observation, distance_normaliser_m
+from policy.policy_file import Policy
+from policy.tasks import TaskSpec
+
+Array = NDArray[np.float64]
+
+EXIT_OK = 0
+EXIT_GOALS_MISSED = 1
+EXIT_REFUSED = 3
+EXIT_LINK_LOST = 4
+EXIT_FAILSAFE = 5
+EXIT_INTERRUPTED = 130
+
+PRESTREAM_S = 1.0
+"""Setpoints streamed before OFFBOARD is requested [s of vehicle time]."""
+RESEND_S = 0.05
+"""Longest gap between two setpoints [s of vehicle time]: 20 Hz, above PX4's 2 Hz minimum
+and the issue's 10 Hz."""
+STREAM_RATES_HZ = {
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+}
+"""What the controller asks for on top of the defaults (the LIDAR's OBSTACLE_DISTANCE
+comes at its sweep rate)."""
+
+
+@dataclass
+class GoalResult:
+    """How one goal went.
+
+    Attributes:
+        goal_ned: the goal [m].
+        outcome: "reached", "collision" (LIDAR below the task's threshold) or "timeout".
+        time_s: vehicle time spent on it [s].
+        path_m: distance flown, from the estimate [m].
+        min_lidar_m: smallest LIDAR range seen [m].
+    """
+
+    goal_ned: Array
+    outcome: str
+    time_s: float
+    path_m: float
+    min_lidar_m: float
+
+    def line(self, index: int, total: int) -> str:
+        where = ", ".join(f"{v:.2f}" for v in self.goal_ned)
+        return (
+            f"goal {index}/{total} ({where}): {self.outcome} in {self.time_s:.1f} s, "
+            f"path {self.path_m:.2f} m, min LIDAR {self.min_lidar_m:.2f} m"
+        )
+
+
+@dataclass
+class FlightReport:
+    """A flight: each goal's result, the exit code and why."""
+
+    goals: list[GoalResult] = field(default_factory=list)
+    exit_code: int = EXIT_OK
+    reason: str = ""
+    trajectory_ned: list[tuple[float, float, float]] = field(default_factory=list)
+
+    @property
+    def reached(self) -> int:
+        return sum(g.outcome == "reached" for g in self.goals)
+
+    def summary(self, total_goals: int) -> str:
+        time_s = sum(g.time_s for g in self.goals)
+        path = sum(g.path_m for g in self.goals)
+        clearance = min((g.min_lidar_m for g in self.goals), default=math.nan)
+        text = (
+            f"{self.reached}/{total_goals} goals reached in {time_s:.1f} s of vehicle time, "
+            f"path {path:.2f} m, min LIDAR {clearance:.2f} m"
+        )
+        return f"{text}; {self.reason}" if self.reason else text
+
+
+class FlightAbortError(Exception):
+    """Ends the flight early with an exit code and a reason."""
+
+    def __init__(self, exit_code: int, reason: str) -> None:
+        super().__init__(reason)
+        self.exit_code = exit_code
+        self.reason = reason
+
+
+def ranges_from_obstacle_distance(msg: Message, spec: TaskSpec) -> Array:
+    """The task's LIDAR ranges [m] from OBSTACLE_DISTANCE: beam k in slot k (the SITL's
+    layout, checked against the task's), ``max_distance + 1`` (no return) as the maximum
+    range."""
+    beams = spec.lidar.beams
+    distances = np.asarray(msg.distances[:beams], dtype=np.float64)
+    if np.any(distances == 0xFFFF):
+        raise ValueError(f"OBSTACLE_DISTANCE carries fewer than the task's {beams} beams")
+    expected_offset = math.degrees(spec.lidar.first_azimuth_rad)
+    if not math.isclose(msg.angle_offset, expected_offset, abs_tol=0.01):
+        raise ValueError(
+            f"OBSTACLE_DISTANCE starts at {msg.angle_offset:.2f}°, the task's LIDAR at "
+            f"{expected_offset:.2f}°"
+        )
+    ranges = distances / 100.0
+    no_return = distances > msg.max_distance
+    ranges[no_return] = spec.lidar.max_range_m
+    clipped: Array = np.clip(ranges, spec.lidar.min_range_m, spec.lidar.max_range_m)
+    return clipped
+
+
+def telemetry_observation(
+    spec: TaskSpec,
+    local_position: Message,
+    attitude: Message,
+    obstacle_distance: Message,
+    goal_ned: Array,
+    previous_action: Array,
+) -> tuple[NDArray[np.float32], dict[str, Array]]:
+    """The policy observation from telemetry, through the one shared function."""
+    yaw = float(attitude.yaw)
+    vn, ve = float(local_position.vx), float(local_position.vy)
+    speed = vn * math.cos(yaw) + ve * math.sin(yaw)
+    position = np.array([[local_position.x, local_position.y, local_position.z]], np.float64)
+    return build_observation(
+        spec,
+        ranges_from_obstacle_distance(obstacle_distance, spec)[None, :],
+        position,
+        np.array([yaw]),
+        np.asarray(goal_ned, dtype=np.float64)[None, :],
+        np.asarray(previous_action, dtype=np.float64)[None, :],
+        np.array([speed]),
+        np.array([float(attitude.yawspeed)]),
+        distance_normaliser_m(spec),
+    )
+
+
+@dataclass(frozen=True)
+class FlySettings:
+    """Options of a flight.
+
+    Attributes:
+        takeoff_alt_m: copter takeoff height above home [m].
+        heartbeat_timeout_s, health_timeout_s: how long to wait for the vehicle [s wall].
+        link_timeout_s: silence after which the link counts as lost [s wall].
+        reconnect_s: how long to wait for a lost link to come back [s wall].
+    """
+
+    takeoff_alt_m: float = 1.5
+    heartbeat_timeout_s: float = 30.0
+    health_timeout_s: float = 60.0
+    link_timeout_s: float = 3.0
+    reconnect_s: float = 30.0
+
+
+class OffboardController:
+    """Flies ``policy`` through ``goals`` (local NED [m]) over ``link`` (module docstring)."""
+
+    def __init__(
+        self,
+        link: VehicleLink,
+        policy: Policy,
+        settings: FlySettings | None = None,
+        say: Callable[[str], None] = print,
+    ) -> None:
+        self.link = link
+        self.policy = policy
+        self.spec = policy.spec
+        self.settings = settings or FlySettings()
+        self.say = say
+        self.aerial = self.spec.altitude_limits_m is not None
+        self._setpoint = (0.0, 0.0, 0.0, 0.0)
+        self._sent_ms = -1_000_000
+
+    # ------------------------------------------------------------------ the flight
+
+    def fly(self, goals: Sequence[Array]) -> FlightReport:
+        """The whole flight; never raises for a vehicle problem (the report says)."""
+        report = FlightReport()
+        try:
+            self._prepare()
+            for index, goal in enumerate(goals, start=1):
+                result = self._fly_to(np.asarray(goal, dtype=np.float64), report)
+                report.goals.append(result)
+                self.say(result.line(index, len(goals)))
+                if result.outcome == "collision":
+                    raise FlightAbortError(EXIT_GOALS_MISSED, "stopped: too close to an obstacle")
+            if report.reached < len(goals):
+                report.exit_code = EXIT_GOALS_MISSED
+            self._finish()
+        except FlightAbortError as abort:
+            report.exit_code, report.reason = abort.exit_code, abort.reason
+            self.say(f"aborted: {abort.reason}")
+            self._safe_stop()
+        except LinkError as exc:
+            report.exit_code, report.reason = EXIT_LINK_LOST, str(exc)
+            self.say(f"aborted: {exc}")
+        except KeyboardInterrupt:
+            report.exit_code, report.reason = EXIT_INTERRUPTED, "interrupted"
+            self.say("interrupted: " + ("landing" if self.aerial else "holding"))
+            self._safe_stop()
+        self.say(report.summary(len(goals)))
+        return report
+
+    def _prepare(self) -> None:
+        link, s = self.link, self.settings
+        heartbeat = link.wait_heartbeat(s.heartbeat_timeout_s)
+        expected = mavlink.MAV_TYPE_QUADROTOR if self.aerial else mavlink.MAV_TYPE_GROUND_ROVER
+        if heartbeat.type != expected:
+            raise FlightAbortError(
+                EXIT_REFUSED, f"a {self.spec.robot} policy cannot fly MAV_TYPE {heartbeat.type}"
+            )
+        self.say(f"connected to system {link.sysid} on {link.url}")
+        for message_id, rate in STREAM_RATES_HZ.items():
+            link.set_message_rate(message_id, rate)
+        link.wait(self._healthy, s.health_timeout_s, "the vehicle's pre-arm checks to pass")
+        ack = link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
+        if not ack.accepted:
+            reason = link.texts[-1] if link.texts else "no reason given"
+            raise FlightAbortError(EXIT_REFUSED, f"arming refused ({ack.result_name}): {reason}")
+        link.wait(lambda: link.armed, 5.0, "the vehicle to report armed")
+        self.say("armed")
+        if self.aerial:
+            self._take_off()
+        self._enter_offboard()
+
+    def _healthy(self) -> bool:
+        status = self.link.last.get("SYS_STATUS")
+        ready = status is not None and bool(
+            status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        )
+        return (
+            ready
+            and "LOCAL_POSITION_NED" in self.link.last
+            and ("OBSTACLE_DISTANCE" in self.link.last)
+        )
+
+    def _take_off(self) -> None:
+        link, height = self.link, self.settings.takeoff_alt_m
+        link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        link.wait(lambda: "HOME_POSITION" in link.last, 5.0, "HOME_POSITION")
+        home_amsl = link.last["HOME_POSITION"].altitude / 1000.0
+        ack = link.command(
+            mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, home_amsl + height)
+        )
+        if not ack.accepted:
+            reason = link.texts[-1] if link.texts else "no reason given"
+            raise FlightAbortError(EXIT_REFUSED, f"takeoff refused ({ack.result_name}): {reason}")
+
+        def holding() -> bool:
+            position = link.last.get("LOCAL_POSITION_NED")
+            return (
+                position is not None
+                and -position.z > height - 0.25
+                and link.mode is FlightMode.HOLD
+            )
+
+        link.wait(holding, 60.0, f"the takeoff to {height:.1f} m")
+        self.say(f"took off to {-link.last['LOCAL_POSITION_NED'].z:.2f} m")
+
+    def _enter_offboard(self) -> None:
+        link = self.link
+        self._setpoint = (0.0, 0.0, 0.0, 0.0)
+        start_ms = link.time_boot_ms
+        link.wait(
+            lambda: self._keep_streaming() and link.time_boot_ms - start_ms >= PRESTREAM_S * 1e3,
+            10.0,
+            "the setpoint pre-stream",
+        )
+        ack = link.set_mode(FlightMode.OFFBOARD)
+        if not ack.accepted:
+            raise FlightAbortError(EXIT_REFUSED, f"OFFBOARD refused ({ack.result_name})")
+        link.wait(lambda: self._keep_streaming() and link.mode is FlightMode.OFFBOARD, 5.0,
+                  "OFFBOARD mode")  # fmt: skip
+        self.say("in OFFBOARD")
+
+    def _keep_streaming(self) -> bool:
+        """Re-send the current setpoint when due; always true (for use in waits)."""
+        if self.link.time_boot_ms - self._sent_ms >= RESEND_S * 1e3:
+            self.link.send_body_velocity(*self._setpoint)
+            self._sent_ms = self.link.time_boot_ms
+        return True
+
+    def _fly_to(self, goal: Array, report: FlightReport) -> GoalResult:
+        link, spec = self.link, self.spec
+        period_ms = spec.control_period_s * 1e3
+        previous = np.zeros(spec.action_dim)
+        start_ms = link.time_boot_ms
+        next_action_ms = float(start_ms)
+        steps, path, min_lidar = 0, 0.0, math.inf
+        last_position: Array | None = None
+        while True:
+            self._pump_or_reconnect()
+            self._keep_streaming()
+            if link.time_boot_ms < next_action_ms:
+                continue
+            next_action_ms += period_ms
+            position = link.last["LOCAL_POSITION_NED"]
+            here = np.array([position.x, position.y, position.z], dtype=np.float64)
+            report.trajectory_ned.append((float(here[0]), float(here[1]), float(here[2])))
+            if last_position is not None:
+                path += float(np.linalg.norm(here - last_position))
+            last_position = here
+            obs, raw = telemetry_observation(
+                spec, position, link.last["ATTITUDE"], link.last["OBSTACLE_DISTANCE"], goal,
+                previous,
+            )  # fmt: skip
+            min_lidar = min(min_lidar, float(raw["ranges_m"].min()))
+            elapsed = (link.time_boot_ms - start_ms) / 1e3
+            outcome = None
+            if float(raw["distance_m"][0]) < spec.goal_radius_m:
+                outcome = "reached"
+            elif min_lidar < spec.lidar_collision_m:
+                outcome = "collision"
+            elif steps >= spec.max_steps:
+                outcome = "timeout"
+            if outcome is not None:
+                self._setpoint = (0.0, 0.0, 0.0, 0.0)
+                self._sent_ms = -1_000_000
+                self._keep_streaming()
+                return GoalResult(goal, outcome, elapsed, path, min_lidar)
+            action = self.policy.act(obs[0])
+            setpoint = action_to_setpoint(spec, action)
+            assert setpoint.velocity is not None
+            self._setpoint = (*setpoint.velocity, setpoint.yaw_rate_rad_s)
+            self._sent_ms = -1_000_000
+            self._keep_streaming()
+            previous = np.asarray(action, dtype=np.float64)
+            steps += 1
+
+    def _pump_or_reconnect(self) -> None:
+        link, s = self.link, self.settings
+        link.pump(0.02)
+        if link.mode is not FlightMode.OFFBOARD and link.mode is not None:
+            silent = time.monotonic() - link.last_heard_s
+            if silent < s.link_timeout_s:
+                raise FlightAbortError(
+                    EXIT_FAILSAFE, f"the vehicle left OFFBOARD for {link.mode.name} by itself"
+                )
+        if time.monotonic() - link.last_heard_s < s.link_timeout_s:
+            return
+        self.say(f"link lost (nothing heard for {s.link_timeout_s:.0f} s); waiting for it")
+        heard_before = link.last_heard_s
+        try:
+            link.wait(lambda: link.last_heard_s > heard_before, s.reconnect_s, "the link")
+        except LinkError:
+            raise FlightAbortError(
+                EXIT_LINK_LOST, f"link lost and not back within {s.reconnect_s:.0f} s"
+            ) from None
+        self.say("link back; taking OFFBOARD again")
+        link.pump(0.2)
+        if link.mode is not FlightMode.OFFBOARD:
+            self._enter_offboard()
+
+    def _finish(self) -> None:
+        link = self.link
+        if self.aerial:
+            ack = link.command(mavlink.MAV_CMD_NAV_LAND)
+            if not ack.accepted:
+                raise FlightAbortError(EXIT_REFUSED, f"landing refused ({ack.result_name})")
+            link.wait(lambda: not link.armed, 120.0, "the landing and auto-disarm")
+            self.say("landed and disarmed")
+        else:
+            link.set_mode(FlightMode.HOLD)
+            ack = link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,))
+            if not ack.accepted:
+                raise FlightAbortError(EXIT_REFUSED, f"disarm refused ({ack.result_name})")
+            link.wait(lambda: not link.armed, 5.0, "the vehicle to disarm")
+            self.say("holding, disarmed")
+
+    def _safe_stop(self) -> None:
+        """Best effort after an abort: land the copter, hold the rover."""
+        try:
+            if self.aerial:
+                self.link.command(mavlink.MAV_CMD_NAV_LAND, retries=1)
+            else:
+                self.link.set_mode(FlightMode.HOLD)
+        except LinkError as exc:
+            self.say(f"could not command the safe stop: {exc}")
+
+
+def parse_goal(text: str, aerial: bool) -> Array:
+    """``X,Y[,Z]``: north, east [m] and, for the copter, altitude above home [m]."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"goal {text!r}: expected numbers X,Y[,Z]") from None
+    if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"goal {text!r}: expected X,Y or X,Y,Z")
+    if aerial and len(values) != 3:
+        raise ValueError(f"goal {text!r}: a copter goal needs its altitude, X,Y,Z")
+    up = values[2] if len(values) == 3 else 0.0
+    return np.array([values[0], values[1], -up if aerial else 0.0])
+
+
+def mission_goals(mission: MissionFile, link: VehicleLink, aerial: bool) -> list[Array]:
+    """A mission file's waypoints as local-NED goals. Global waypoints are placed with the
+    vehicle's HOME_POSITION (its geodetic position and its local position)."""
+    global_frames = {w.frame in GLOBAL_FRAMES for w in mission.waypoints}
+    if global_frames == {True, False}:
+        raise ValueError(f"{mission.source}: mixes global and local waypoints")
+    if global_frames == {True}:
+        link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        link.wait(lambda: "HOME_POSITION" in link.last, 10.0, "HOME_POSITION")
+        home = link.last["HOME_POSITION"]
+        geo = GeoReference(home.latitude / 1e7, home.longitude / 1e7, home.altitude / 1e3)
+        offset = np.array([home.x, home.y, home.z], dtype=np.float64)
+    else:
+        geo, offset = GeoReference(), np.zeros(3)
+    goals = []
+    for goal in mission.to_goals(geo):
+        local = goal + offset
+        if not aerial or math.isnan(local[2]):
+            local[2] = 0.0
+        goals.append(local)
+    if not goals:
+        raise ValueError(f"{mission.source}: no waypoints to fly")
+    return goals
+
+
+def run_fly(args: Any) -> int:
+    """``navstack fly`` (arguments as :func:`navstack.cli.build_parser` defines them)."""
+    from mission.files import MissionFileError, read_mission
+    from policy.policy_file import PolicyFileError, load_policy
+
+    try:
+        policy = load_policy(args.policy)
+    except PolicyFileError as exc:
+        print(f"navstack fly: {exc}", file=sys.stderr)
+        return EXIT_REFUSED
+    aerial = policy.spec.altitude_limits_m is not None
+    link = VehicleLink(args.connect)
+    try:
+        if args.mission is not None:
+            try:
+                mission = read_mission(args.mission)
+            except MissionFileError as exc:
+                print(f"navstack fly: {exc}", file=sys.stderr)
+                return EXIT_REFUSED
+            link.wait_heartbeat(args.heartbeat_timeout)
+            goals = mission_goals(mission, link, aerial)
+        else:
+            goals = [parse_goal(g, aerial) for g in args.goal]
+        settings = FlySettings(
+            takeoff_alt_m=args.takeoff_alt if args.takeoff_alt is not None else (
+                -float(goals[0][2]) if aerial else 0.0
+            ),
+            heartbeat_timeout_s=args.heartbeat_timeout,
+        )  # fmt: skip
+        report = OffboardController(link, policy, settings).fly(goals)
+        return report.exit_code
+    except (ValueError, LinkError) as exc:
+        print(f"navstack fly: {exc}", file=sys.stderr)
+        return EXIT_REFUSED
+    finally:
+        link.close()
