@@ -9,7 +9,9 @@ autoreset on the next step.
     python bench/env_speed.py [--seconds S]
 
 Each row of the table is one :class:`Row`; a further fidelity level adds a function that
-returns its rows and one line in :func:`main`.
+returns its rows and one line in :func:`main`. The full-fidelity rows step one in-process
+vehicle (physics, sensors, EKF, controllers; episode resets with their takeoff included)
+and are measured for at least 5 s.
 """
 
 from __future__ import annotations
@@ -77,13 +79,29 @@ def fast_rates(seconds: float) -> list[Row]:
     return rows
 
 
+def full_rates(seconds: float) -> list[Row]:
+    """The full-fidelity env (episode resets included), against the fast env at N = 1;
+    the label gives its real-time factor (sim seconds per wall second)."""
+    rows = []
+    for robot in ROBOTS:
+        cls = single_env(robot)
+        full = gym.vector.SyncVectorEnv(
+            [lambda cls=cls: cls(fidelity="full")], autoreset_mode=AutoresetMode.NEXT_STEP
+        )
+        rate = steps_per_second(full, 1, robot, seconds)
+        peer = steps_per_second(FastNavVectorEnv(robot, 1), 1, robot, seconds)
+        realtime = rate * TASKS[robot].control_period_s
+        rows.append(Row(f"full {robot:11s} ({realtime:3.0f}x rt)", rate, "fast N=1", peer))
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--seconds", type=float, default=1.0, help="time per measurement")
     args = parser.parse_args()
     rows: list[Row] = []
     rows += fast_rates(args.seconds)
-    # Further levels add their rows here, e.g. ``rows += full_fidelity_rate(args.seconds)``.
+    rows += full_rates(max(args.seconds, 5.0))
     print(f"{'':26s} {'env-steps/s':>12s}   {'peer':13s} {'env-steps/s':>12s}  ratio")
     for row in rows:
         peer = ""
