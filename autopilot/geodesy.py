@@ -55,11 +55,13 @@ class GeoReference:
 
     def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> NDArray[np.float64]:
         """Local NED point [m] of a geodetic position."""
-        meridian, parallel = self._radii()
-        return np.array(
-            [
-                np.radians(lat_deg - self.lat_deg) * meridian,
-                np.radians(lon_deg - self.lon_deg) * parallel,
-                self.alt_m - alt_m,
-            ]
+        return np.array(self.ned_of(lat_deg, lon_deg, alt_m))
+
+    def ned_of(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+        """:meth:`to_ned` in plain floats, for the simulator's 500 Hz truth."""
+        meridian, parallel = _radii_of_curvature(self.lat_deg)
+        return (
+            math.radians(lat_deg - self.lat_deg) * meridian,
+            math.radians(lon_deg - self.lon_deg) * parallel,
+            self.alt_m - alt_m,
         )

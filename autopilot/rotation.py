@@ -7,6 +7,7 @@ aerospace ZYX sequence (yaw ψ, pitch θ, roll φ).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -31,13 +32,29 @@ def quat_from_euler(roll: float, pitch: float, yaw: float) -> Quaternion:
     )
 
 
-def euler_from_quat(q: Quaternion) -> tuple[float, float, float]:
+def quat_from_euler_floats(
+    roll: float, pitch: float, yaw: float
+) -> tuple[float, float, float, float]:
+    """:func:`quat_from_euler` for one attitude in plain floats (the simulator's 500 Hz
+    truth), bit-identical to it."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def euler_from_quat(q: Sequence[float] | Quaternion) -> tuple[float, float, float]:
     """ZYX Euler angles (roll, pitch, yaw) [rad] of a unit quaternion."""
-    w, x, y, z = q
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return float(roll), float(pitch), float(yaw)
+    w, x, y, z = (float(c) for c in q)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
 
 
 def dcm_from_quat(q: Quaternion) -> Matrix3:

@@ -41,16 +41,16 @@ def physics_rtf(kind: VehicleKind, sim_seconds: float) -> float:
     if kind is VehicleKind.COPTER:
         copter = Multirotor(clock=clock)
         copter.set_motor_commands(MotorCommands(np.full(4, copter.hover_throttle)))
-        step, state = copter.step, copter.state
+        step, sample = copter.step, copter.sample
     else:
         rover = Rover(clock=clock, world=load_world(WORLDS[kind]))
         rover.reset(np.array([-1.8, -1.8, 0.0]), 0.0)
         rover.set_wheel_commands(WheelCommands(5.0, 4.0))
-        step, state = rover.step, rover.state
+        step, sample = rover.step, rover.sample
     start = time.perf_counter()
     for _ in range(round(sim_seconds * 500)):
         step()
-        state()  # the full stack reads the truth every step too
+        sample()  # the full stack reads the truth (in plain floats) every step too
     return sim_seconds / (time.perf_counter() - start)
 
 

@@ -77,6 +77,11 @@ class Battery:
         self.current_a = p.idle_current_a + power_w / max(self.voltage_v, 0.5 * nominal_v)
         self.remaining = max(0.0, self.remaining - self.current_a * dt_s / 3600 / p.capacity_ah)
 
+    @property
+    def next_sample_us(self) -> int:
+        """No sample is due before this time [µs] (a poll before it returns ``None``)."""
+        return self._schedule.next_us
+
     def poll(self, time_us: int) -> BatterySample | None:
         if not self._schedule.due(time_us):
             return None

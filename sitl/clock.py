@@ -55,6 +55,11 @@ class SampleSchedule:
         self._period_us = period_us(rate_hz)
         self._next_us = 0
 
+    @property
+    def next_us(self) -> int:
+        """The earliest time the next sample can be due [µs]."""
+        return self._next_us
+
     def due(self, time_us: int) -> bool:
         """Whether a sample is due at ``time_us`` [µs]; a ``True`` answer consumes it."""
         if time_us < self._next_us:

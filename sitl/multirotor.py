@@ -48,9 +48,9 @@ from autopilot.constants import STANDARD_GRAVITY_MPS2
 from autopilot.geodesy import GeoReference
 from autopilot.hardware import MotorCommands
 from autopilot.params import ParamError, check_params, param
-from autopilot.rotation import quat_from_euler
+from autopilot.rotation import quat_from_euler_floats
 from sitl.clock import SimClock, period_us
-from sitl.state import VehicleState
+from sitl.state import TruthSample, VehicleState
 from sitl.wind import Wind
 
 _MODEL_NAME = "navquad"
@@ -247,9 +247,15 @@ def _throttle(values: ArrayLike) -> list[float]:
     throttle = np.asarray(values, dtype=np.float64).tolist()
     if not isinstance(throttle, list) or len(throttle) != 4 or isinstance(throttle[0], list):
         raise ValueError(f"need 4 motor commands, got {values!r}")
-    if not all(math.isfinite(u) for u in throttle):
+    u0, u1, u2, u3 = throttle
+    if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2) and math.isfinite(u3)):
         raise ValueError(f"motor commands must be finite, got {throttle}")
-    return [min(max(u, 0.0), 1.0) for u in throttle]
+    return [
+        min(max(u0, 0.0), 1.0),
+        min(max(u1, 0.0), 1.0),
+        min(max(u2, 0.0), 1.0),
+        min(max(u3, 0.0), 1.0),
+    ]
 
 
 class Multirotor:
@@ -282,6 +288,7 @@ class Multirotor:
         self._fdm, self._rest_height_m = _load_fdm(self.params, self._dt_s)
         self._settings = _property_settings(self.params)
         self._mass_slug = self._fdm["inertia/mass-slugs"]
+        self._to_acceleration = _FT / self._mass_slug  # body force [lbf] -> [m/s²]
         nodes = partial(_property_nodes, self._fdm)
         self._command_nodes = nodes(*(f"navquad/motor/command[{i}]" for i in range(4)))
         self._speed_nodes = nodes(*(f"navquad/rotor/speed-rad_s[{i}]" for i in range(4)))
@@ -342,8 +349,12 @@ class Multirotor:
 
     def set_motor_commands(self, command: MotorCommands) -> None:
         """Set the four motor commands, clipped to [0, 1]; NaN or infinity is refused."""
-        for node, value in zip(self._command_nodes, _throttle(command.throttle), strict=True):
-            node.set_double_value(value)
+        n0, n1, n2, n3 = self._command_nodes
+        u0, u1, u2, u3 = _throttle(command.throttle)
+        n0.set_double_value(u0)
+        n1.set_double_value(u1)
+        n2.set_double_value(u2)
+        n3.set_double_value(u3)
 
     def reset(
         self,
@@ -415,24 +426,26 @@ class Multirotor:
         self.clock.advance(self._dt_us)
 
     def state(self) -> VehicleState:
-        """Ground truth now.
+        """Ground truth now (:meth:`sample` with numpy vectors).
 
         The specific force is the sum of rotor, drag and ground loads over the mass;
         the body rates are relative to the Earth.
         """
-        (lat, lon, alt_ft, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, gear_z) = (
+        return self.sample().to_state()
+
+    def sample(self) -> TruthSample:
+        """Ground truth now in plain floats: what the vehicle's 500 Hz loop reads."""
+        (lat, lon, alt_ft, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, gear_z) = [
             node.get_double_value() for node in self._state_nodes
-        )
-        to_acceleration = _FT / self._mass_slug
-        return VehicleState(
-            time_us=self.clock.now_us,
-            position_ned=self.geo.to_ned(lat, lon, alt_ft * _FT),
-            velocity_ned=np.array([vn * _FT, ve * _FT, vd * _FT]),
+        ]
+        to_acceleration = self._to_acceleration
+        return TruthSample(
+            self.clock.now_us,
+            self.geo.ned_of(lat, lon, alt_ft * _FT),
+            (vn * _FT, ve * _FT, vd * _FT),
             # JSBSim's heading runs over [0, 2π); about zero keeps the quaternion continuous.
-            quaternion=quat_from_euler(phi, theta, math.remainder(psi, math.tau)),
-            angular_velocity_frd=np.array([p, q, r]),
-            specific_force_frd=np.array(
-                [fx * to_acceleration, fy * to_acceleration, fz * to_acceleration]
-            ),
-            on_ground=gear_z != 0.0,
+            quat_from_euler_floats(phi, theta, math.remainder(psi, math.tau)),
+            (p, q, r),
+            (fx * to_acceleration, fy * to_acceleration, fz * to_acceleration),
+            gear_z != 0.0,
         )

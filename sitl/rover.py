@@ -22,9 +22,10 @@ from numpy.typing import NDArray
 from autopilot.constants import STANDARD_GRAVITY_MPS2
 from autopilot.hardware import WheelCommands
 from autopilot.params import check_params, param
-from autopilot.rotation import quat_from_euler
+from autopilot.rotation import quat_from_euler_floats
+from sitl.clearance import ClearanceTracker
 from sitl.clock import SimClock, period_us
-from sitl.state import VehicleState
+from sitl.state import TruthSample, VehicleState
 from sitl.world import World
 
 
@@ -70,53 +71,63 @@ class Rover:
         self.params = params or RoverParams()
         self.clock = clock
         self.world = world
+        self._footprint = ClearanceTracker(world, self.params.body_radius_m)
         self._dt_us = period_us(physics_rate_hz)
         self._dt = self._dt_us * 1e-6
         self._lag = 1.0 - math.exp(-self._dt / self.params.motor_time_constant_s)
-        self._command = np.zeros(2)
+        self._accel_bound = self.params.max_wheel_accel_rad_s2 * self._dt
+        # Plain floats throughout: two-element numpy arrays would cost more per 500 Hz step
+        # than the arithmetic on them.
+        self._command = (0.0, 0.0)  # left, right [rad/s]
         self.reset(np.zeros(3), 0.0)
 
     def reset(self, position_ned: NDArray[np.float64], yaw_rad: float) -> None:
         """Place the rover at rest at a pose; wheel angles restart at zero."""
         self._x, self._y = float(position_ned[0]), float(position_ned[1])
         self._yaw = float(yaw_rad)
-        self._wheel_speed = np.zeros(2)  # left, right [rad/s]
-        self._wheel_angle = np.zeros(2)
-        self._command[:] = 0.0
+        self._left_speed = self._right_speed = 0.0  # [rad/s]
+        self._left_angle = self._right_angle = 0.0  # [rad]
+        self._command = (0.0, 0.0)
         self._accel_forward = 0.0
         self.in_contact = False
 
     def set_wheel_commands(self, command: WheelCommands) -> None:
         """Set wheel speed commands [rad/s]; NaN or infinite commands are refused."""
-        values = (command.left_rad_s, command.right_rad_s)
-        if not all(math.isfinite(v) for v in values):
-            raise ValueError(f"wheel commands must be finite, got {values}")
+        left, right = command.left_rad_s, command.right_rad_s
+        if not (math.isfinite(left) and math.isfinite(right)):
+            raise ValueError(f"wheel commands must be finite, got {(left, right)}")
         limit = self.params.max_wheel_speed_rad_s
-        self._command[:] = np.clip(values, -limit, limit)
+        self._command = (
+            min(max(float(left), -limit), limit),
+            min(max(float(right), -limit), limit),
+        )
 
     @property
     def wheel_angles_rad(self) -> tuple[float, float]:
         """Accumulated (left, right) wheel angles since reset [rad]."""
-        return float(self._wheel_angle[0]), float(self._wheel_angle[1])
+        return self._left_angle, self._right_angle
 
     @property
     def speed_mps(self) -> float:
         """Forward speed [m/s]."""
-        return self.params.wheel_radius_m * float(self._wheel_speed.sum()) / 2
+        return self.params.wheel_radius_m * (self._left_speed + self._right_speed) / 2
 
     @property
     def yaw_rate_rad_s(self) -> float:
         """Yaw rate, positive turning right [rad/s]."""
         p = self.params
-        return p.wheel_radius_m * float(self._wheel_speed[0] - self._wheel_speed[1]) / p.track_m
+        return p.wheel_radius_m * (self._left_speed - self._right_speed) / p.track_m
 
     def step(self) -> None:
         """Advance the physics by one step and the clock with it."""
-        p, dt = self.params, self._dt
+        dt = self._dt
         speed_before = self.speed_mps
-        change = self._lag * (self._command - self._wheel_speed)
-        bound = p.max_wheel_accel_rad_s2 * dt
-        self._wheel_speed = self._wheel_speed + np.clip(change, -bound, bound)
+        lag, bound = self._lag, self._accel_bound
+        left, right = self._left_speed, self._right_speed
+        change_left = lag * (self._command[0] - left)
+        change_right = lag * (self._command[1] - right)
+        self._left_speed = left + min(max(change_left, -bound), bound)
+        self._right_speed = right + min(max(change_right, -bound), bound)
         v, w = self.speed_mps, self.yaw_rate_rad_s
         # Exact unicycle motion along the arc for constant v and w over the step.
         if abs(w) > 1e-9:
@@ -127,28 +138,33 @@ class Rover:
             yaw_next = self._yaw
             x = self._x + v * dt * math.cos(self._yaw)
             y = self._y + v * dt * math.sin(self._yaw)
-        if not self.world.is_clear(x, y, p.body_radius_m):
+        if not self._footprint.is_clear(x, y):
             self.in_contact = True
-            self._wheel_speed[:] = 0.0
+            self._left_speed = self._right_speed = 0.0
             self._accel_forward = -speed_before / dt
         else:
             self.in_contact = False
             self._accel_forward = (v - speed_before) / dt
             self._x, self._y = x, y
             self._yaw = math.atan2(math.sin(yaw_next), math.cos(yaw_next))
-            self._wheel_angle += self._wheel_speed * dt
+            self._left_angle += self._left_speed * dt
+            self._right_angle += self._right_speed * dt
         self.clock.advance(self._dt_us)
 
     def state(self) -> VehicleState:
-        """Ground truth now."""
+        """Ground truth now (:meth:`sample` with numpy vectors)."""
+        return self.sample().to_state()
+
+    def sample(self) -> TruthSample:
+        """Ground truth now in plain floats: what the vehicle's 500 Hz loop reads."""
         v, w, yaw = self.speed_mps, self.yaw_rate_rad_s, self._yaw
-        return VehicleState(
-            time_us=self.clock.now_us,
-            position_ned=np.array([self._x, self._y, 0.0]),
-            velocity_ned=np.array([v * math.cos(yaw), v * math.sin(yaw), 0.0]),
-            quaternion=quat_from_euler(0.0, 0.0, yaw),
-            angular_velocity_frd=np.array([0.0, 0.0, w]),
+        return TruthSample(
+            self.clock.now_us,
+            (self._x, self._y, 0.0),
+            (v * math.cos(yaw), v * math.sin(yaw), 0.0),
+            quat_from_euler_floats(0.0, 0.0, yaw),
+            (0.0, 0.0, w),
             # Centripetal acceleration of a right turn points right (+y in FRD).
-            specific_force_frd=np.array([self._accel_forward, v * w, -STANDARD_GRAVITY_MPS2]),
-            on_ground=True,
+            (self._accel_forward, v * w, -STANDARD_GRAVITY_MPS2),
+            True,
         )

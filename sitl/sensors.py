@@ -34,7 +34,10 @@ Noise models and where their defaults come from:
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Generic, TypeVar
@@ -53,9 +56,8 @@ from autopilot.hardware import (
     WheelEncoderSample,
 )
 from autopilot.params import ParamError, check_params, param
-from autopilot.rotation import dcm_from_quat
 from sitl.clock import SampleSchedule, period_us
-from sitl.state import VehicleState
+from sitl.state import Truth, Vec3
 
 Vector3 = NDArray[np.float64]
 
@@ -117,12 +119,24 @@ class _Faults(Generic[_T]):
     def inject(self, window: FaultWindow, effect: _T) -> None:
         self._entries.append((window, effect))
 
+    def __bool__(self) -> bool:
+        """Whether any fault was ever injected (a quick test before :meth:`active`)."""
+        return bool(self._entries)
+
     def active(self, time_us: int) -> _T | None:
         """The effect of the fault active at ``time_us``, ``None`` when healthy."""
         for window, effect in reversed(self._entries):
             if window.contains(time_us):
                 return effect
         return None
+
+
+def _vec3(values: Sequence[float] | Vector3) -> Vec3:
+    """Three plain floats (a copy) of a 3-vector given as a tuple, list or array."""
+    if isinstance(values, tuple) and len(values) == 3:
+        return values
+    x, y, z = values
+    return (float(x), float(y), float(z))
 
 
 def _check_sensor_params(params: object, rate_hz: float) -> None:
@@ -206,19 +220,18 @@ class Imu:
         self._rng = rng
         self._schedule = SampleSchedule(params.rate_hz)
         root_rate = math.sqrt(params.rate_hz)
-        # Rows of one draw per sample: accel noise, gyro noise, accel walk, gyro walk.
-        self._scale = np.array(
-            [
-                [params.accel_noise_density * root_rate],
-                [params.gyro_noise_density * root_rate],
-                [params.accel_bias_random_walk / root_rate],
-                [params.gyro_bias_random_walk / root_rate],
-            ]
+        # The σ of each group of three in one draw per sample: accel noise, gyro noise,
+        # accel walk, gyro walk.
+        self._scale = (
+            params.accel_noise_density * root_rate,
+            params.gyro_noise_density * root_rate,
+            params.accel_bias_random_walk / root_rate,
+            params.gyro_bias_random_walk / root_rate,
         )
-        self._draw = np.empty((4, 3))
-        self._accel_bias = params.accel_turn_on_bias_sigma * rng.standard_normal(3)
-        self._gyro_bias = params.gyro_turn_on_bias_sigma * rng.standard_normal(3)
-        self._accel_faults: _Faults[Vector3] = _Faults()
+        # Plain floats from here on: this runs at 250 Hz on 3-vectors.
+        self._accel_bias = _vec3(params.accel_turn_on_bias_sigma * rng.standard_normal(3))
+        self._gyro_bias = _vec3(params.gyro_turn_on_bias_sigma * rng.standard_normal(3))
+        self._accel_faults: _Faults[Vec3] = _Faults()
 
     def inject_accel_offset(
         self, start_us: int, duration_us: int | None, offset_frd: tuple[float, float, float]
@@ -228,34 +241,43 @@ class Imu:
         offset = np.array(offset_frd, dtype=np.float64)
         if offset.shape != (3,):
             raise ValueError(f"accel offset must be a 3-vector, got shape {offset.shape}")
-        self._accel_faults.inject(FaultWindow(start_us, duration_us), offset)
+        self._accel_faults.inject(FaultWindow(start_us, duration_us), _vec3(offset))
 
     @property
     def accel_bias(self) -> Vector3:
         """True accelerometer bias in the latest sample (the turn-on bias before any) [m/s²]."""
-        return self._accel_bias.copy()
+        return np.array(self._accel_bias)
 
     @property
     def gyro_bias(self) -> Vector3:
         """True gyro bias in the latest sample (the turn-on bias before any) [rad/s]."""
-        return self._gyro_bias.copy()
+        return np.array(self._gyro_bias)
 
-    def poll(self, state: VehicleState) -> ImuSample | None:
+    def poll(self, state: Truth) -> ImuSample | None:
         """The sample due at ``state.time_us``, or ``None``."""
         if not self._schedule.due(state.time_us):
             return None
-        draw = self._rng.standard_normal(out=self._draw)
-        draw *= self._scale
-        self._accel_bias += draw[2]
-        self._gyro_bias += draw[3]
-        accel = state.specific_force_frd + self._accel_bias
-        accel += draw[0]
-        fault = self._accel_faults.active(state.time_us)
-        if fault is not None:
-            accel += fault
-        gyro = state.angular_velocity_frd + self._gyro_bias
-        gyro += draw[1]
-        return ImuSample(time_us=state.time_us, accel_frd=accel, gyro_frd=gyro)
+        # One draw of 12 per sample, in groups of three: accel noise, gyro noise, accel
+        # walk, gyro walk.
+        d = self._rng.standard_normal(12).tolist()
+        s_accel, s_gyro, s_accel_walk, s_gyro_walk = self._scale
+        ba, bg = self._accel_bias, self._gyro_bias
+        ba = (ba[0] + d[6] * s_accel_walk, ba[1] + d[7] * s_accel_walk, ba[2] + d[8] * s_accel_walk)
+        bg = (bg[0] + d[9] * s_gyro_walk, bg[1] + d[10] * s_gyro_walk, bg[2] + d[11] * s_gyro_walk)
+        self._accel_bias, self._gyro_bias = ba, bg
+        fx, fy, fz = state.specific_force_frd
+        accel = [
+            fx + ba[0] + d[0] * s_accel,
+            fy + ba[1] + d[1] * s_accel,
+            fz + ba[2] + d[2] * s_accel,
+        ]
+        if self._accel_faults:
+            fault = self._accel_faults.active(state.time_us)
+            if fault is not None:
+                accel = [accel[0] + fault[0], accel[1] + fault[1], accel[2] + fault[2]]
+        wx, wy, wz = state.angular_velocity_frd
+        gyro = [wx + bg[0] + d[3] * s_gyro, wy + bg[1] + d[4] * s_gyro, wz + bg[2] + d[5] * s_gyro]
+        return ImuSample(time_us=state.time_us, accel_frd=np.array(accel), gyro_frd=np.array(gyro))
 
 
 # --- GPS --------------------------------------------------------------------------------
@@ -310,59 +332,57 @@ class GpsParams:
 class _TruthHistory:
     """Recent position and velocity truth, for a receiver that reports late.
 
-    Rows are copied in, so a simulator that updates its arrays in place cannot rewrite the
-    past; storage is reused and grows only if the physics rate needs more rows than it has.
+    Rows are copied in as tuples, so a simulator that updates its arrays in place cannot
+    rewrite the past; rows older than any later lookup can ask for are dropped as new ones
+    arrive, so the record spans the delay (55 rows at 500 Hz and 110 ms).
     """
-
-    _INITIAL_ROWS = 256
 
     def __init__(self, span_us: int) -> None:
         self._span_us = span_us
-        self._times = np.empty(self._INITIAL_ROWS, dtype=np.int64)
-        self._pos = np.empty((self._INITIAL_ROWS, 3))
-        self._vel = np.empty((self._INITIAL_ROWS, 3))
-        self._count = 0
+        self._rows: deque[tuple[int, Vec3, Vec3]] = deque()
 
-    def record(self, state: VehicleState) -> None:
-        if self._count == len(self._times):
-            self._make_room(state.time_us)
-        i = self._count
-        self._times[i] = state.time_us
-        self._pos[i] = state.position_ned
-        self._vel[i] = state.velocity_ned
-        self._count = i + 1
-
-    def _make_room(self, now_us: int) -> None:
-        n = self._count
+    def record(self, state: Truth) -> None:
+        rows = self._rows
+        rows.append((state.time_us, _vec3(state.position_ned), _vec3(state.velocity_ned)))
         # Lookups from now on ask for now − span or later, so rows before the last one at or
         # before that instant are never needed again.
-        first = int(np.searchsorted(self._times[:n], now_us - self._span_us, side="right")) - 1
-        if first > 0:
-            kept = n - first
-            self._times[:kept] = self._times[first:n]
-            self._pos[:kept] = self._pos[first:n]
-            self._vel[:kept] = self._vel[first:n]
-            self._count = kept
-        else:
-            self._times = np.concatenate([self._times, np.empty_like(self._times)])
-            self._pos = np.concatenate([self._pos, np.empty_like(self._pos)])
-            self._vel = np.concatenate([self._vel, np.empty_like(self._vel)])
+        oldest_needed = state.time_us - self._span_us
+        while len(rows) > 1 and rows[1][0] <= oldest_needed:
+            rows.popleft()
 
-    def at(self, time_us: int) -> tuple[Vector3, Vector3] | None:
+    def at(self, time_us: int) -> tuple[Vec3, Vec3] | None:
         """Position [m] and velocity [m/s] at ``time_us``, linearly interpolated between the
         recorded states around it; ``None`` if it precedes the record.
 
         ``time_us`` must not be later than the newest recorded state.
         """
-        times = self._times[: self._count]
-        j = int(np.searchsorted(times, time_us, side="right")) - 1
-        if j < 0:
+        rows = self._rows
+        if not rows or rows[0][0] > time_us:
             return None
-        if times[j] == time_us:
-            return self._pos[j].copy(), self._vel[j].copy()
-        w = (time_us - times[j]) / (times[j + 1] - times[j])
-        pos = self._pos[j] + w * (self._pos[j + 1] - self._pos[j])
-        vel = self._vel[j] + w * (self._vel[j + 1] - self._vel[j])
+        # The instant asked for lies at the old end of the record: search from there.
+        before = rows[0]
+        for row in itertools.islice(rows, 1, None):
+            if row[0] > time_us:
+                after = row
+                break
+            before = row
+        else:
+            return before[1], before[2]
+        t0, p0, v0 = before
+        if t0 == time_us:
+            return p0, v0
+        t1, p1, v1 = after
+        w = (time_us - t0) / (t1 - t0)
+        pos = (
+            p0[0] + w * (p1[0] - p0[0]),
+            p0[1] + w * (p1[1] - p0[1]),
+            p0[2] + w * (p1[2] - p0[2]),
+        )
+        vel = (
+            v0[0] + w * (v1[0] - v0[0]),
+            v0[1] + w * (v1[1] - v0[1]),
+            v0[2] + w * (v1[2] - v0[2]),
+        )
         return pos, vel
 
 
@@ -383,10 +403,8 @@ class Gps:
         self._schedule = SampleSchedule(params.rate_hz)
         self._delay_us = round(params.delay_s * 1e6)
         self._history = _TruthHistory(self._delay_us)
-        h, v = params.horizontal_sigma_m, params.vertical_sigma_m
-        self._pos_sigma = np.array([h, h, v])
         self._fix_faults: _Faults[GpsFixType] = _Faults()
-        self._glitches: _Faults[Vector3] = _Faults()
+        self._glitches: _Faults[Vec3] = _Faults()
 
     def inject_fix_loss(self, start_us: int, duration_us: int) -> None:
         """Report ``NO_FIX`` for solutions arriving in ``[start_us, start_us + duration_us)``."""
@@ -402,16 +420,16 @@ class Gps:
         offset = np.array(offset_ned, dtype=np.float64)
         if offset.shape != (3,):
             raise ValueError(f"glitch offset must be a NED 3-vector, got shape {offset.shape}")
-        self._glitches.inject(FaultWindow(start_us, duration_us), offset)
+        self._glitches.inject(FaultWindow(start_us, duration_us), _vec3(offset))
 
-    def poll(self, state: VehicleState) -> GpsSample | None:
+    def poll(self, state: Truth) -> GpsSample | None:
         """Record the truth; return the solution arriving at ``state.time_us``, or ``None``."""
         self._history.record(state)
         if not self._schedule.due(state.time_us):
             return None
         now = state.time_us
         # Drawn even when unused, so that a fault leaves the noise of later samples unchanged.
-        noise = self._rng.standard_normal(6)
+        noise = self._rng.standard_normal(6).tolist()
         truth = self._history.at(now - self._delay_us)
         if truth is None or self._fix_faults.active(now) is not None:
             return GpsSample(
@@ -426,12 +444,16 @@ class Gps:
                 speed_accuracy_mps=NO_FIX_SPEED_ACCURACY_MPS,
                 satellites=0,
             )
-        pos, vel = truth
-        pos += self._pos_sigma * noise[:3]
+        (pn, pe, pd), (vn, ve, vd) = truth
+        h, v, sv = (
+            self.params.horizontal_sigma_m,
+            self.params.vertical_sigma_m,
+            self.params.velocity_sigma_mps,
+        )
+        pos = np.array([pn + h * noise[0], pe + h * noise[1], pd + v * noise[2]])
         glitch = self._glitches.active(now)
         if glitch is not None:
             pos += glitch
-        vel += self.params.velocity_sigma_mps * noise[3:]
         lat, lon, alt = self._geo.to_geodetic(pos)
         return GpsSample(
             time_us=now,
@@ -439,7 +461,7 @@ class Gps:
             lat_deg=lat,
             lon_deg=lon,
             alt_m=alt,
-            vel_ned=vel,
+            vel_ned=np.array([vn + sv * noise[3], ve + sv * noise[4], vd + sv * noise[5]]),
             eph_m=self.params.horizontal_sigma_m,
             epv_m=self.params.vertical_sigma_m,
             speed_accuracy_mps=self.params.velocity_sigma_mps,
@@ -516,14 +538,19 @@ class Barometer:
         """True altitude bias in the latest sample [m]."""
         return self._bias_m
 
-    def poll(self, state: VehicleState) -> BaroSample | None:
+    @property
+    def next_sample_us(self) -> int:
+        """No sample is due before this time [µs] (a poll before it returns ``None``)."""
+        return self._schedule.next_us
+
+    def poll(self, state: Truth) -> BaroSample | None:
         """The sample due at ``state.time_us``, or ``None``."""
         if not self._schedule.due(state.time_us):
             return None
-        noise, walk = self._rng.standard_normal(2)
-        self._bias_m += self._walk_sigma * float(walk)
+        noise, walk = self._rng.standard_normal(2).tolist()
+        self._bias_m += self._walk_sigma * walk
         altitude = self._geo.alt_m - float(state.position_ned[2])
-        measured = altitude + self._bias_m + self.params.altitude_noise_sigma_m * float(noise)
+        measured = altitude + self._bias_m + self.params.altitude_noise_sigma_m * noise
         pressure = isa_pressure_pa(measured)
         return BaroSample(
             time_us=state.time_us,
@@ -613,13 +640,12 @@ class Magnetometer:
         self.params = params
         self._rng = rng
         self._schedule = SampleSchedule(params.rate_hz)
-        self._field_ned = params.field_ned_gauss()
-        self._hard_iron = np.array(params.hard_iron_gauss, dtype=np.float64)
-        self._failure_offset = np.array(params.failure_offset_gauss, dtype=np.float64)
+        self._field_ned = _vec3(params.field_ned_gauss())
+        self._hard_iron = _vec3(params.hard_iron_gauss)
+        self._failure_offset = _vec3(params.failure_offset_gauss)
         self._sigma = params.noise_density * math.sqrt(params.rate_hz)
-        self._draw = np.empty(3)
         self._failures: _Faults[MagFailure] = _Faults()
-        self._last: Vector3 | None = None
+        self._last: Vec3 | None = None
 
     def inject_failure(
         self, start_us: int, mode: MagFailure | str, duration_us: int | None = None
@@ -629,24 +655,43 @@ class Magnetometer:
         """
         self._failures.inject(FaultWindow(start_us, duration_us), MagFailure(mode))
 
-    def poll(self, state: VehicleState) -> MagSample | None:
+    @property
+    def next_sample_us(self) -> int:
+        """No sample is due before this time [µs] (a poll before it returns ``None``)."""
+        return self._schedule.next_us
+
+    def poll(self, state: Truth) -> MagSample | None:
         """The sample due at ``state.time_us``, or ``None``."""
         if not self._schedule.due(state.time_us):
             return None
-        noise = self._rng.standard_normal(out=self._draw)
-        failure = self._failures.active(state.time_us)
+        nx, ny, nz = self._rng.standard_normal(3).tolist()
+        failure = self._failures.active(state.time_us) if self._failures else None
+        field: Vec3
         if failure is MagFailure.STUCK and self._last is not None:
             field = self._last
         elif failure is MagFailure.ZERO:
-            field = np.zeros(3)
+            field = (0.0, 0.0, 0.0)
         else:
-            field = dcm_from_quat(state.quaternion).T @ self._field_ned
-            field += self._hard_iron
-            field += self._sigma * noise
+            # The earth field in the body frame, R(q)ᵀ m, written out (50 Hz, 3-vectors).
+            w, x, y, z = state.quaternion
+            mx, my, mz = self._field_ned
+            bx = (
+                (1 - 2 * (y * y + z * z)) * mx + 2 * (x * y + w * z) * my + 2 * (x * z - w * y) * mz
+            )
+            by = (
+                2 * (x * y - w * z) * mx + (1 - 2 * (x * x + z * z)) * my + 2 * (y * z + w * x) * mz
+            )
+            bz = (
+                2 * (x * z + w * y) * mx + 2 * (y * z - w * x) * my + (1 - 2 * (x * x + y * y)) * mz
+            )
+            hx, hy, hz = self._hard_iron
+            sigma = self._sigma
+            field = (bx + hx + sigma * nx, by + hy + sigma * ny, bz + hz + sigma * nz)
             if failure is MagFailure.OFFSET:
-                field += self._failure_offset
+                ox, oy, oz = self._failure_offset
+                field = (field[0] + ox, field[1] + oy, field[2] + oz)
         self._last = field
-        return MagSample(time_us=state.time_us, field_frd_gauss=field.copy())
+        return MagSample(time_us=state.time_us, field_frd_gauss=np.array(field))
 
 
 # --- wheel encoders ---------------------------------------------------------------------
@@ -732,6 +777,11 @@ class WheelEncoders:
         self._schedule = SampleSchedule(params.rate_hz)
         self._left = _Wheel(params.scale_error_left, params.slip_noise, params.ticks_per_rev)
         self._right = _Wheel(params.scale_error_right, params.slip_noise, params.ticks_per_rev)
+
+    @property
+    def next_sample_us(self) -> int:
+        """No sample is due before this time [µs] (a poll before it returns ``None``)."""
+        return self._schedule.next_us
 
     def poll(self, time_us: int, left_rad: float, right_rad: float) -> WheelEncoderSample | None:
         """The sample due at ``time_us`` [µs] for true wheel angles [rad], or ``None``."""

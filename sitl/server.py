@@ -291,20 +291,19 @@ class SitlServer:
 
     def _tick(self) -> None:
         """Read every link, answer, then send what is due."""
-        outgoing: list[Message] = []
         for link in self.links:
             for message in link.receive():
-                answers = self.handle(message)
-                for answer in answers:
+                for answer in self.handle(message):
                     link.send(answer)
-        outgoing += self.params.poll() + self.missions.poll() + self.missions.progress()
+        outgoing = self.params.poll() + self.missions.poll() + self.missions.progress()
         for event in self.vehicle.commander.take_events():
             outgoing += statustext(int(event.severity), event.text)
         if self.vehicle.collided and not self._collision_reported:
             self._collision_reported = True
             outgoing += statustext(mavlink.MAV_SEVERITY_CRITICAL, "Collision with the world")
         outgoing += self.streams.poll(self.vehicle.clock.now_us)
-        self._broadcast(outgoing)
+        if outgoing:
+            self._broadcast(outgoing)
 
     def _broadcast(self, messages: Iterable[Message]) -> None:
         for message in messages:

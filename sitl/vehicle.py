@@ -50,8 +50,10 @@ from autopilot.hardware import (
 from autopilot.modes import VehicleKind
 from autopilot.params import ParameterRegistry
 from autopilot.rotation import euler_from_quat
+from autopilot.sensor_hub import SensorHub
 from autopilot.setpoints import ActuatorIntent, NavState
 from sitl.battery import Battery, BatteryParams
+from sitl.clearance import ClearanceTracker
 from sitl.clock import SampleSchedule, SimClock
 from sitl.geometry import BulletGeometry, GeometryEngine, NumpyGeometry
 from sitl.lidar import AERIAL_LIDAR, TERRESTRIAL_LIDAR, Lidar
@@ -70,7 +72,7 @@ from sitl.sensors import (
     WheelEncoderParams,
     WheelEncoders,
 )
-from sitl.state import VehicleState
+from sitl.state import TruthSample, VehicleState
 from sitl.wind import Wind, WindParams
 from sitl.world import World
 
@@ -161,6 +163,7 @@ class SimulatedVehicle:
             self.rover_control = RoverController()
             self.rover_control.register_params(self.registry)
             self.rover_guidance = self.registry.add(self.rover_guidance, self._set_guidance)
+        self._footprint = ClearanceTracker(world, self.body_radius_m)
         start = config.start_ned
         if start is None:
             spawn, _ = world.sample_start_goal(rng_stream(config.seed, "start"))
@@ -189,7 +192,10 @@ class SimulatedVehicle:
         self.wheels = WheelEncoders(s.wheels, rng_stream(seed, "wheels"))
         lidar_params = AERIAL_LIDAR if self.kind is VehicleKind.COPTER else TERRESTRIAL_LIDAR
         self.lidar = Lidar(lidar_params, self.geometry, rng_stream(seed, "lidar"))
+        self._lidar_schedule = SampleSchedule(lidar_params.rate_hz)
+        self._slow_due_us = 0  # the earliest a slow sensor is due: at once after power-on
         self.battery = Battery(self.battery_params)
+        self.sensor_hub = SensorHub()
         self.ekf: CopterEkf | RoverEkf = (
             CopterEkf(origin=config.geo)
             if self.kind is VehicleKind.COPTER
@@ -215,7 +221,8 @@ class SimulatedVehicle:
     def step(self) -> None:
         """One physics step (2 ms of sim time)."""
         self.physics.step()
-        truth = self.physics.state()
+        # The truth in plain floats: every sensor but the LIDAR reads it as such.
+        truth = self.physics.sample()
         ekf = self.ekf
         imu = self.imu.poll(truth)
         if imu is not None:
@@ -224,27 +231,46 @@ class SimulatedVehicle:
         if gps is not None:
             ekf.fuse_gps(gps)
             self.last_gps = gps
+        if truth.time_us >= self._slow_due_us:
+            self._poll_slow_sensors(truth)
+        self._check_collision(truth)
+        if imu is not None:
+            self._control(imu)
+
+    def _poll_slow_sensors(self, truth: TruthSample) -> None:
+        """Magnetometer, barometer or wheel encoders, LIDAR and battery: the sensors that
+        sample at 50 Hz or slower, polled only at a step where one of them is due."""
+        ekf = self.ekf
+        # The slow sensors reach the estimator as PX4's sensors hub publishes them: means at
+        # SENS_MAG_RATE and SENS_BARO_RATE.
         mag = self.mag.poll(truth)
-        if mag is not None:
+        if mag is not None and (mag := self.sensor_hub.mag(mag)) is not None:
             ekf.fuse_mag(mag)
         if isinstance(ekf, CopterEkf):
             baro = self.baro.poll(truth)
-            if baro is not None:
+            if baro is not None and (baro := self.sensor_hub.baro(baro)) is not None:
                 ekf.fuse_baro(baro)
+            odometry_due_us = self.baro.next_sample_us
         else:
             left, right = self.physics.wheel_angles_rad  # type: ignore[union-attr]
             wheels = self.wheels.poll(truth.time_us, left, right)
             if wheels is not None:
                 ekf.fuse_wheels(wheels)
-        scan = self.lidar.poll(truth)
-        if scan is not None:
-            self.last_scan = scan
+            odometry_due_us = self.wheels.next_sample_us
+        if self._lidar_schedule.due(truth.time_us):
+            # The LIDAR's own schedule is due at the same instants; only it needs numpy.
+            scan = self.lidar.poll(truth.to_state())
+            if scan is not None:
+                self.last_scan = scan
         battery = self.battery.poll(truth.time_us)
         if battery is not None:
             self.last_battery = battery
-        self._check_collision(truth)
-        if imu is not None:
-            self._control(imu)
+        self._slow_due_us = min(
+            self.mag.next_sample_us,
+            odometry_due_us,
+            self._lidar_schedule.next_us,
+            self.battery.next_sample_us,
+        )
 
     def run(self, seconds: float) -> None:
         """Step for ``seconds`` of sim time."""
@@ -259,14 +285,14 @@ class SimulatedVehicle:
             power = self.battery.rotor_power_w(thrusts, self.physics.air_density_kg_m3)
         self.battery.drain(dt, power)
 
-    def _check_collision(self, truth: VehicleState) -> None:
+    def _check_collision(self, truth: TruthSample) -> None:
         if self.collided_at_us is not None:
             return
         if isinstance(self.physics, Rover):
             hit = self.physics.in_contact
         else:
-            north, east = float(truth.position_ned[0]), float(truth.position_ned[1])
-            hit = not self.config.world.is_clear(north, east, self.body_radius_m)
+            north, east, _ = truth.position_ned
+            hit = not self._footprint.is_clear(north, east)
         if hit:
             self.collided_at_us = truth.time_us
 

@@ -98,6 +98,8 @@ class ParamProtocol:
 
     def poll(self) -> list[Message]:
         """The next PARAM_VALUEs of a requested list, at most ``per_poll`` of them."""
+        if not self._queue:
+            return []  # no list requested: the common case, every service tick
         names = self.registry.names()
         batch, self._queue = self._queue[: self.per_poll], self._queue[self.per_poll :]
         return [self.value_message(names[index]) for index in batch]

@@ -81,6 +81,9 @@ class StreamScheduler:
         self._rates_hz = dict(rates_hz)
         self._streams: dict[str, _Stream] = {}
         self._requested: list[str] = []
+        # The earliest time a stream is due; ``None`` when a change makes it unknown. The
+        # runner polls at every service tick, and most ticks have nothing due.
+        self._wake_us: int | None = None
 
     def register(self, name: str, factory: Factory) -> None:
         """Make a message available, streamed at its default rate (if it has one)."""
@@ -88,6 +91,7 @@ class StreamScheduler:
             raise ValueError(f"{name} is not a message of the common dialect")
         default_us = _interval_us(self._rates_hz.get(name))
         self._streams[name] = _Stream(factory, default_us, default_us)
+        self._wake_us = None
 
     def interval_us(self, name: str) -> int | None:
         """The current interval of a registered message [µs]; ``None`` when off."""
@@ -110,6 +114,7 @@ class StreamScheduler:
         else:
             stream.interval_us = max(1, round(interval_us))
         stream.next_us = None
+        self._wake_us = None
         return Verdict(mavlink.MAV_RESULT_ACCEPTED)
 
     def request(self, msg_id: float) -> Verdict:
@@ -127,6 +132,9 @@ class StreamScheduler:
         A stream is due once per interval; after a stall it resumes one interval from
         now instead of bursting the messages it missed.
         """
+        wake = self._wake_us
+        if wake is not None and now_us < wake and not self._requested:
+            return []
         due = list(self._requested)
         self._requested.clear()
         for name, stream in self._streams.items():
@@ -140,6 +148,9 @@ class StreamScheduler:
             interval = stream.interval_us
             on_time = next_us if next_us is not None and now_us < next_us + interval else None
             stream.next_us = (now_us if on_time is None else on_time) + interval
+        self._wake_us = min(
+            (s.next_us for s in self._streams.values() if s.next_us is not None), default=None
+        )
         messages = [self._streams[name].factory() for name in due]
         return [message for message in messages if message is not None]
 

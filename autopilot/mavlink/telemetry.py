@@ -482,7 +482,7 @@ class Telemetry:
         estimate, imu = self._estimate(), self.source.last_imu
         if estimate is None or imu is None:
             return None
-        roll, pitch, yaw = euler_from_quat(np.asarray(estimate.quaternion))
+        roll, pitch, yaw = euler_from_quat(estimate.quaternion)
         return mavlink.MAVLink_attitude_message(
             _boot_ms(estimate.time_us), roll, pitch, yaw, *_body_rates(estimate, imu)
         )

@@ -359,10 +359,18 @@ def fetch_params(p: Peer, timeout: float = 10.0) -> dict[int, object]:
         first = p.wait(lambda: next(iter(values.values()), None), timeout, "a PARAM_VALUE")
         count = first.param_count  # type: ignore[attr-defined]
         deadline = time.monotonic() + timeout
+        last_new = time.monotonic()
         while len(values) < count and time.monotonic() < deadline:
-            if not p.pump(0.3):  # the stream has stopped: ask for the gaps
+            before = len(values)
+            p.pump(0.05)
+            if len(values) > before:
+                last_new = time.monotonic()
+            elif time.monotonic() - last_new > 0.3:
+                # The list has stopped coming (telemetry may still flow, so no quiet link
+                # tells it): ask for the gaps, as a ground station does.
                 for index in sorted(set(range(count)) - set(values)):
                     p.mav.param_request_read_send(p.sysid, 1, b"", index)
+                last_new = time.monotonic()
         return values
     finally:
         p.on_message.remove(take)

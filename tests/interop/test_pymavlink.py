@@ -213,7 +213,9 @@ def test_tlog_decodes_and_holds_both_directions(tmp_path: Path) -> None:
         gcs.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         ack = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED  # type: ignore[attr-defined]
-        gcs.wait_message("AUTOPILOT_VERSION", 3.0)
+        # The message leaves in the same service tick as the ACK, so it may have been read
+        # in the ACK's pump already: counted by the hook above, not waited for from now.
+        gcs.wait(lambda: received["AUTOPILOT_VERSION"], 3.0, "AUTOPILOT_VERSION")
         param_read(gcs, "MPC_XY_P")
         gcs.pump(0.2)
     ended = time.time()
