@@ -1,14 +1,17 @@
 """Experience replay: a preallocated ring of transitions with seeded, vectorised sampling.
 
 The replay buffer β of the paper's Algorithm 1 (Fujimoto et al., "Addressing Function
-Approximation Error in Actor-Critic Methods", ICML 2018, §6). Every field lives in one
-tensor allocated up front (``capacity`` rows); adding a transition, or a batch of them
-from a vector env, writes at most two slices of each tensor, and once the ring is full
-the oldest rows are overwritten, so the buffer always holds the newest ``capacity``
-transitions. A mini-batch is drawn uniformly, with replacement, from the filled rows by a
-single ``torch.randint`` call on the buffer's own generator, and gathered with
-``torch.index_select`` into tensors that are also allocated once: the learning step
-allocates nothing here and never leaves torch.
+Approximation Error in Actor-Critic Methods", ICML 2018, §6). A transition is one row of
+a single float32 tensor allocated up front (``capacity`` rows), its fields side by side:
+``[s | a | r | s' | d]``. Adding a transition, or a batch of them from a vector env,
+writes at most two row slices, and once the ring is full the oldest rows are overwritten,
+so the buffer always holds the newest ``capacity`` transitions. A mini-batch is drawn
+uniformly, with replacement, from the filled rows by a single ``torch.randint`` call on
+the buffer's own generator and gathered by a single ``torch.index_select`` into a rows
+tensor that is also allocated once (or that the caller passes: a batched learner gathers
+K agents' mini-batches into one ``(K, B, width)`` tensor). The fields of a batch are
+column views of its rows, so ``[s, a]``, the critic's input, is a view too: the learning
+step allocates nothing here and never leaves torch.
 
 Rows store what TD3's update needs and nothing else: the observation, the action in the
 actor's normalised units ([-1, 1] per dimension), the reward, the next observation and
@@ -28,7 +31,8 @@ from torch import Tensor
 
 
 class Batch(NamedTuple):
-    """A mini-batch of ``B`` transitions (float32 tensors on the buffer's device).
+    """A mini-batch of ``B`` transitions (float32 tensors on the buffer's device; column
+    views of the batch's rows, so not contiguous).
 
     Attributes:
         obs: observations s, ``(B, obs_dim)``.
@@ -72,19 +76,30 @@ class ReplayBuffer:
             raise ValueError("capacity, obs_dim, action_dim and batch_size must be positive")
         self.capacity = capacity
         self.batch_size = batch_size
+        self.obs_dim = obs_dim
+        self.action_dim = action_dim
         self.device = torch.device(device)
-        self._storage = Batch(
-            obs=torch.zeros(capacity, obs_dim, device=self.device),
-            actions=torch.zeros(capacity, action_dim, device=self.device),
-            rewards=torch.zeros(capacity, device=self.device),
-            next_obs=torch.zeros(capacity, obs_dim, device=self.device),
-            dones=torch.zeros(capacity, device=self.device),
-        )
-        self._batch = Batch(*(t.new_empty((batch_size, *t.shape[1:])) for t in self._storage))
+        self.width = 2 * obs_dim + action_dim + 2
+        """Floats per row: ``[s | a | r | s' | d]``."""
+        self._rows = torch.zeros(capacity, self.width, device=self.device)
+        self._storage = self.split(self._rows)
+        self._batch_rows = self._rows.new_empty((batch_size, self.width))
         self._indices = torch.empty(batch_size, dtype=torch.long, device=self.device)
         self._generator = torch.Generator(self.device).manual_seed(seed)
         self._pos = 0
         self._size = 0
+
+    def split(self, rows: Tensor) -> Batch:
+        """The fields of ``rows`` ``(..., width)`` as column views (leading dims kept;
+        ``rewards`` and ``dones`` lose the last one)."""
+        o, a = self.obs_dim, self.action_dim
+        return Batch(
+            obs=rows[..., :o],
+            actions=rows[..., o : o + a],
+            rewards=rows[..., o + a],
+            next_obs=rows[..., o + a + 1 : 2 * o + a + 1],
+            dones=rows[..., 2 * o + a + 1],
+        )
 
     def __len__(self) -> int:
         """Number of transitions stored (at most ``capacity``)."""
@@ -107,42 +122,45 @@ class ReplayBuffer:
             next_obs: like ``obs``.
             dones: no-bootstrap flags (bool or 0/1), scalar or ``(n,)``.
         """
-        obs_dim = self._storage.obs.shape[1]
-        action_dim = self._storage.actions.shape[1]
         columns = [
-            _rows(obs, (obs_dim,)),
-            _rows(actions, (action_dim,)),
-            _rows(rewards, ()),
-            _rows(next_obs, (obs_dim,)),
-            _rows(dones, ()),
+            _rows(obs, (self.obs_dim,)),
+            _rows(actions, (self.action_dim,)),
+            _rows(rewards, ())[:, None],
+            _rows(next_obs, (self.obs_dim,)),
+            _rows(dones, ())[:, None],
         ]
         n = columns[0].shape[0]
         if any(c.shape[0] != n for c in columns):
             raise ValueError(f"fields have different batch sizes: {[c.shape[0] for c in columns]}")
+        values = torch.from_numpy(np.concatenate(columns, axis=1)).to(self.device)
         if n > self.capacity:  # only the newest `capacity` would survive anyway
-            columns = [c[n - self.capacity :] for c in columns]
+            values = values[n - self.capacity :]
             self._pos = (self._pos + n - self.capacity) % self.capacity
             n = self.capacity
         first = min(n, self.capacity - self._pos)  # rows up to the end of the ring
-        for store, column in zip(self._storage, columns, strict=True):
-            values = torch.tensor(column, device=self.device)
-            store[self._pos : self._pos + first] = values[:first]
-            store[: n - first] = values[first:]
+        self._rows[self._pos : self._pos + first] = values[:first]
+        if first < n:
+            self._rows[: n - first] = values[first:]
         self._pos = (self._pos + n) % self.capacity
         self._size = min(self._size + n, self.capacity)
 
-    def sample(self) -> Batch:
+    def sample(self, out: Tensor | None = None) -> Batch:
         """Draw ``batch_size`` transitions uniformly, with replacement, from the filled rows.
 
-        The returned tensors are the buffer's preallocated batch: they are overwritten by
-        the next call, so use (or clone) them before sampling again.
+        Args:
+            out: where to gather the rows, ``(batch_size, width)`` on the buffer's device
+                (a view is fine); by default the buffer's own preallocated rows.
+
+        Returns:
+            The fields, views of ``out``: overwritten by the next call into the same
+            ``out``, so use (or clone) them before sampling again.
         """
         if self._size == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
+        rows = self._batch_rows if out is None else out
         torch.randint(self._size, (self.batch_size,), generator=self._generator, out=self._indices)
-        for store, out in zip(self._storage, self._batch, strict=True):
-            torch.index_select(store, 0, self._indices, out=out)
-        return self._batch
+        torch.index_select(self._rows, 0, self._indices, out=rows)
+        return self.split(rows)
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume exactly: the filled rows, the ring position and the
@@ -170,7 +188,7 @@ class ReplayBuffer:
                     f"{tuple(store.shape[1:])} here"
                 )
             store[:size] = saved
-            store[size:] = 0.0
+        self._rows[size:] = 0.0
         self._pos = state["pos"]
         self._size = size
         self._generator.set_state(state["generator"])

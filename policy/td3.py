@@ -38,20 +38,30 @@ bootstraps from s' (Pardo et al., "Time Limits in Reinforcement Learning", ICML 
 ``terminal_on_timeout=True`` stores it as terminal, as the authors' code did (their
 timeout ends the episode with the collision penalty, the paper's Eq. 1 and 2).
 
-Speed (the learning step is what a 2-core CPU spends its time on). The twin critics are
-one module whose layers hold both heads' weights stacked, ``(2, in, out)``, so each layer
-of both critics is a single ``torch.baddbmm``; the actor's loss reads Q_θ1 with its
-weights detached, so its backward pass computes no critic weight gradients. Adam is the
-fused implementation; the soft update of all target tensors is one
-``torch._foreach_lerp_``; the replay buffer samples into preallocated tensors; nothing
-in the loop leaves torch or synchronises with the host except the metrics :meth:`TD3.update`
-returns once per call. Most of a learning step is matrix products (about 12 of
-256×256×256 for 256-wide networks and batch 256), so the fp32 matmul rate bounds it.
+Speed (the learning step is what a 2-core CPU spends its time on). The learning step is
+written out by hand rather than through autograd and ``torch.optim``, whose per-operation
+bookkeeping costs a small network about a third of its step: the forward passes, the
+backward passes (one matmul per weight gradient and per layer input gradient, a mask per
+ReLU), Adam (the fused kernel of ``torch.optim.Adam(fused=True)``, one call per
+optimiser) and the soft update of all target tensors (one ``torch._foreach_lerp_``), all
+into buffers allocated once. The twin critics' layers hold both heads' weights stacked,
+``(2, in, out)``, so each layer of both critics is one ``torch.baddbmm``; the actor's
+loss goes back through Q_θ1 to the action only, computing no critic weight gradient;
+the replay buffer gathers a mini-batch with one ``index_select`` and its fields are
+views; nothing in the loop leaves torch or reads a value back except the metrics
+:meth:`TD3.update` returns once per call (the critic loss is computed on the call's last
+step only). What is left is mostly fp32 matrix products (about 12 of 256×256×256 for
+256-wide networks and batch 256), which bound the step. The modules (``TD3.actor``, ...)
+keep their parameters as views of the step's storage, and a test checks the step against
+autograd and ``torch.optim.Adam``. :class:`TD3Batch` runs K agents' steps in the same
+matmuls, which amortises the remaining per-operation cost; with delays η that divide
+each other (2, 4, 8) only the members due compute an actor step. bf16 matmuls (AMX) are
+five times faster on their own, but the CPU kernels write bf16 results only, which would
+round the critics' activations and Q values to 8 bits of mantissa: not used.
 
-Threads are left to the caller (``torch.set_num_threads`` before training). On the
-project's 2-core machine, 256-wide networks and batch 256, an idle machine gave about
-240 learning steps/s with one thread and 370 with two; one thread leaves the other core
-to a simulator running beside the learner, two oversubscribe it.
+Threads are left to the caller (``torch.set_num_threads`` before training); one thread
+leaves the other core to a simulator running beside the learner. ``bench/td3_speed.py``
+measures the learning rate against Stable-Baselines3's TD3 (docs/policy.md has numbers).
 
 Reproducibility. Every random source is a generator of its own, derived from
 ``TD3Config.seed`` and a stream name (:func:`sitl.seeding.rng_stream`): network
@@ -67,9 +77,10 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import pairwise
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -401,7 +412,487 @@ class TwinCritic(nn.Module):
         return x.squeeze(-1)
 
 
+# --- The learning step, stacked over K agents ---------------------------------------------
+#
+# The update does not go through autograd or torch.optim: for these small MLPs their
+# per-operation bookkeeping costs as much as a third of a learning step on a 2-core CPU.
+# Instead every tensor the learning step touches (weights, targets, gradients, Adam's
+# moments) is stacked over K agents, the "members", along a leading dimension, and the
+# step below runs the forward passes, the backward passes by hand (they are short for an
+# MLP: one matmul for each weight gradient, one for each layer's input gradient, a mask for
+# each ReLU), one fused Adam call per optimiser and one lerp for the soft updates, all
+# into buffers allocated once. A single agent is the case K = 1; :class:`TD3Batch` trains
+# K agents (each its own η, seed, replay buffer, random streams and Adam state) in one
+# step whose matmuls are K (actor) or 2K (critics) wide. The modules of each agent
+# (``TD3.actor``, ``TD3.critic``, ...) keep their parameters, as views of member k of the
+# stack, so acting, exporting and saving see the weights the step writes.
+
+
+def _relu_backward_(grad: Tensor, output: Tensor) -> Tensor:
+    """``grad ← grad · 1[output > 0]`` in place: the backward pass of the ReLU that gave
+    ``output`` (autograd's own kernel)."""
+    out: Tensor = torch.ops.aten.threshold_backward.grad_input(grad, output, 0.0, grad_input=grad)
+    return out
+
+
+class _Stack:
+    """The learner's tensors for K members, each stacked along a new leading dimension.
+
+    For each network (``actor``, ``actor_target``, ``critic``, ``critic_target``) a list of
+    tensors in ``module.parameters()`` order, each ``(K, *shape of the member's
+    parameter)``: ``(K, out, in)`` weights and ``(K, out)`` biases for the actor
+    (``nn.Linear`` layout), ``(K, 2, in, out)`` and ``(K, 2, 1, out)`` for the twin critics
+    (:class:`EnsembleLinear` layout, viewed as ``2K`` heads in the matmuls). Gradients
+    and Adam's first and second moments have the same shapes; Adam's step counters are
+    ``(K,)``, one per member and optimiser.
+
+    Args:
+        tensors: per name above (and ``actor_grad``, ``actor_exp_avg``, ``actor_exp_avg_sq``,
+            ``actor_step``, the same for ``critic``), the stacked tensors.
+    """
+
+    NETS = ("actor", "actor_target", "critic", "critic_target")
+
+    def __init__(self, tensors: dict[str, list[Tensor]]) -> None:
+        self.tensors = tensors
+        self.members = tensors["actor_step"][0].shape[0]
+        k2 = 2 * self.members
+        # Views for the matmuls: per layer (weight, bias).
+        self.actor_layers = _layers(tensors["actor"], lambda w: w.transpose(1, 2), _unsqueeze1)
+        self.actor_target_layers = _layers(
+            tensors["actor_target"], lambda w: w.transpose(1, 2), _unsqueeze1
+        )
+        self.critic_layers = _layers(
+            tensors["critic"], lambda w: w.flatten(0, 1), lambda b: b.flatten(0, 1)
+        )
+        self.critic_target_layers = _layers(
+            tensors["critic_target"], lambda w: w.flatten(0, 1), lambda b: b.flatten(0, 1)
+        )
+        self.q1_layers = [(w[:, 0], b[:, 0]) for w, b in _pairs(tensors["critic"])]
+        self.actor_grad_layers = _layers(tensors["actor_grad"], lambda w: w, lambda b: b)
+        self.critic_grad_layers = _layers(
+            tensors["critic_grad"], lambda w: w.flatten(0, 1), lambda b: b.flatten(0, 1)
+        )
+        assert self.critic_layers[0][0].shape[0] == k2
+        self._workspaces: dict[int, _Workspace] = {}
+        self._adam_cache: dict[tuple[str, tuple[bool, ...]], _AdamLists] = {}
+        self._target_cache: dict[tuple[bool, ...], tuple[list[Tensor], list[Tensor]]] = {}
+        self._heads: dict[int, _Stack] = {}
+
+    @classmethod
+    def tensors_of(cls, agent: TD3) -> dict[str, list[Tensor]]:
+        """Stackable copies (``K = 1``) of an agent's current tensors."""
+        out: dict[str, list[Tensor]] = {}
+        with torch.no_grad():
+            for name in cls.NETS:
+                module: nn.Module = getattr(agent, name)
+                out[name] = [p.detach().clone()[None] for p in module.parameters()]
+            for name in ("actor", "critic"):
+                optimizer: torch.optim.Optimizer = getattr(agent, f"{name}_optimizer")
+                params = list(getattr(agent, name).parameters())
+                state = [optimizer.state.get(p, {}) for p in params]
+                out[f"{name}_grad"] = [torch.zeros_like(p)[None] for p in params]
+                for moment in ("exp_avg", "exp_avg_sq"):
+                    out[f"{name}_{moment}"] = [
+                        (s[moment].detach().clone() if moment in s else torch.zeros_like(p))[None]
+                        for s, p in zip(state, params, strict=True)
+                    ]
+                steps = [float(s["step"]) for s in state if "step" in s]
+                if len(set(steps)) > 1:
+                    raise ValueError(f"{name} optimizer: parameters at different steps {steps}")
+                step = steps[0] if steps else 0.0
+                out[f"{name}_step"] = [
+                    torch.full((1,), step, dtype=torch.float32, device=params[0].device)
+                ]
+        return out
+
+    @classmethod
+    def of(cls, agents: Sequence[TD3]) -> _Stack:
+        """A stack of the agents' current tensors (copied), member k being ``agents[k]``;
+        each agent is then bound to it (:meth:`bind`)."""
+        parts = [cls.tensors_of(agent) for agent in agents]
+        tensors = {
+            name: [torch.cat(column) for column in zip(*(p[name] for p in parts), strict=True)]
+            for name in parts[0]
+        }
+        stack = cls(tensors)
+        for k, agent in enumerate(agents):
+            stack.bind(agent, k)
+        return stack
+
+    def load_optimizer_state(self, agent: TD3) -> None:
+        """After the optimisers of ``agent`` (bound to this ``K = 1`` stack) loaded a state
+        dict, which replaces their state tensors: copy that state into the stack and bind
+        the agent to it again."""
+        assert self.members == 1
+        loaded = self.tensors_of(agent)
+        with torch.no_grad():
+            for name in ("actor", "critic"):
+                for field in ("exp_avg", "exp_avg_sq", "step"):
+                    key = f"{name}_{field}"
+                    for mine, theirs in zip(self.tensors[key], loaded[key], strict=True):
+                        mine.copy_(theirs)
+        self.bind(agent, 0)
+
+    def member(self, k: int) -> _Stack:
+        """Member ``k`` alone, a ``K = 1`` stack of views of this one."""
+        return _Stack({name: [t[k : k + 1] for t in ts] for name, ts in self.tensors.items()})
+
+    def bind(self, agent: TD3, k: int) -> None:
+        """Make member ``k`` of the stack the storage of ``agent``: its modules' parameters
+        and its optimisers' state become views of it, and its own updates use
+        :meth:`member` ``(k)``."""
+        t = self.tensors
+        with torch.no_grad():
+            for name in self.NETS:
+                module: nn.Module = getattr(agent, name)
+                for p, stacked in zip(module.parameters(), t[name], strict=True):
+                    p.data = stacked[k]
+            for name in ("actor", "critic"):
+                optimizer: torch.optim.Optimizer = getattr(agent, f"{name}_optimizer")
+                params = getattr(agent, name).parameters()
+                for i, p in enumerate(params):
+                    optimizer.state[p] = {
+                        "step": t[f"{name}_step"][0][k],
+                        "exp_avg": t[f"{name}_exp_avg"][i][k],
+                        "exp_avg_sq": t[f"{name}_exp_avg_sq"][i][k],
+                    }
+        agent._stack = self if self.members == 1 else self.member(k)
+
+    # --- The learning step --------------------------------------------------------------
+
+    def workspace(self, batch_size: int, obs_dim: int) -> _Workspace:
+        if batch_size not in self._workspaces:
+            self._workspaces[batch_size] = _Workspace(self, batch_size, obs_dim)
+        return self._workspaces[batch_size]
+
+    def step(
+        self,
+        batch: Batch,
+        obs_actions: Tensor,
+        smoothing: Sequence[torch.Generator],
+        due: tuple[bool, ...],
+        hyper: _Hyper,
+        report: bool,
+    ) -> tuple[Tensor | None, Tensor | None]:
+        """One learning step of every member on its mini-batch.
+
+        Args:
+            batch: the members' mini-batches, fields ``(K, B, ...)``.
+            obs_actions: ``[s, a]`` of the same rows, ``(K, B, obs_dim + action_dim)``.
+            smoothing: each member's target smoothing generator.
+            due: per member, whether this step also updates its actor and targets.
+            hyper: the (shared) hyperparameters.
+            report: whether to return the critic losses.
+
+        Returns:
+            ``(critic_loss, actor_loss)``, each ``(K,)``: the critic losses if ``report``,
+            and the actor losses if any member was due (entries of members not due are
+            meaningless), else None.
+        """
+        K, B = batch.obs.shape[:2]
+        obs_dim = batch.obs.shape[2]
+        ws = self.workspace(B, obs_dim)
+
+        # The clipped double-Q target y = r + γ (1 − d) min_i Q_θi'(s', a'), with target
+        # policy smoothing a' = clip(μ_φ'(s') + clip(N(0, σ̃²), −c, c), −1, 1).
+        for k, generator in enumerate(smoothing):
+            torch.randn(ws.noise.shape[1:], generator=generator, out=ws.noise[k])
+        ws.noise.mul_(hyper.policy_noise).clamp_(-hyper.noise_clip, hyper.noise_clip)
+        next_actions = _actor_forward(self.actor_target_layers, batch.next_obs, ws.actor_out)
+        next_actions.add_(ws.noise).clamp_(-1.0, 1.0)
+        ws.critic_in[..., :obs_dim].copy_(batch.next_obs[:, None])
+        ws.critic_in[..., obs_dim:].copy_(next_actions[:, None])
+        next_q = _critic_forward(self.critic_target_layers, ws.critic_in_heads, ws.critic_out)
+        y = torch.amin(next_q.view(K, 2, B), dim=1, out=ws.target)
+        y.mul_(1.0 - batch.dones).mul_(hyper.gamma).add_(batch.rewards)
+
+        # Critics: one gradient step on Σ_i mean_batch ℓ(Q_θi(s, a), y).
+        ws.critic_in.copy_(obs_actions[:, None])
+        q = _critic_forward(self.critic_layers, ws.critic_in_heads, ws.critic_out)
+        error = torch.sub(q.view(K, 2, B), y[:, None], out=ws.critic_error)
+        critic_loss = None
+        if report:
+            if hyper.loss == "mse":
+                critic_loss = error.square().sum(dim=(1, 2)) / B
+            else:
+                zeros = torch.zeros_like(error)
+                critic_loss = functional.huber_loss(error, zeros, reduction="none").sum((1, 2)) / B
+        if hyper.loss == "mse":  # ∂ℓ/∂Q = 2 (Q − y) / B
+            error.mul_(2.0 / B)
+        else:  # Huber, δ = 1: clip(Q − y, −1, 1) / B
+            error.clamp_(-1.0, 1.0).mul_(1.0 / B)
+        _critic_backward(
+            self.critic_layers,
+            self.critic_grad_layers,
+            ws.critic_in_heads,
+            ws.critic_out,
+            error.view(2 * K, B, 1),
+            ws.critic_grad_in,
+        )
+        _adam(self._adam_lists("critic", (True,) * K), hyper.critic_adam)
+
+        if not any(due):
+            return critic_loss, None
+        j = sum(due)
+        if due == (True,) * j + (False,) * (K - j):  # the members due are the first j
+            actor_loss = self.head(j).actor_step(batch.obs[:j], hyper, (True,) * j)
+        else:  # computed for every member, applied to the members due
+            actor_loss = self.actor_step(batch.obs, hyper, due)
+        return critic_loss, actor_loss
+
+    def actor_step(self, obs: Tensor, hyper: _Hyper, due: tuple[bool, ...]) -> Tensor:
+        """The actor's gradient step, maximising Q_θ1(s, μ_φ(s)) with the critics held
+        fixed, for the members ``due``, then their soft target updates; returns every
+        member's actor loss −mean Q_θ1(s, μ_φ(s)), ``(K,)``."""
+        B, obs_dim = obs.shape[1:]
+        ws = self.workspace(B, obs_dim)
+        actions = _actor_forward(self.actor_layers, obs, ws.actor_out)
+        ws.actor_in[..., :obs_dim].copy_(obs)
+        ws.actor_in[..., obs_dim:].copy_(actions)
+        q1 = _critic_forward(self.q1_layers, ws.actor_in, ws.q1_out)
+        actor_loss = q1.mean(dim=(1, 2)).neg_()
+        # ∂(−mean Q_θ1)/∂a back through the critic's layers, to the action columns.
+        grad = ws.q1_grad_out  # −1/B everywhere
+        for i in range(len(self.q1_layers) - 1, 0, -1):
+            weight = self.q1_layers[i][0]
+            grad = _relu_backward_(
+                torch.bmm(grad, weight.transpose(1, 2), out=ws.q1_grad_in[i]), ws.q1_out[i - 1]
+            )
+        grad_actions = torch.bmm(
+            grad, self.q1_layers[0][0][:, obs_dim:].transpose(1, 2), out=ws.q1_grad_in[0]
+        )
+        grad = torch.ops.aten.tanh_backward(grad_actions, actions)  # through μ's tanh
+        _actor_backward(
+            self.actor_layers, self.actor_grad_layers, obs, ws.actor_out, grad, ws.actor_grad_in
+        )
+        _adam(self._adam_lists("actor", due), hyper.actor_adam)
+        # Soft updates of the target actor and target critics.
+        targets, online = self._target_lists(due)
+        torch._foreach_lerp_(targets, online, hyper.tau)
+        return actor_loss
+
+    def head(self, j: int) -> _Stack:
+        """The first ``j`` members, a stack of views of this one (cached)."""
+        if j == self.members:
+            return self
+        if j not in self._heads:
+            self._heads[j] = _Stack(
+                {name: [t[:j] for t in ts] for name, ts in self.tensors.items()}
+            )
+        return self._heads[j]
+
+    def _adam_lists(self, name: str, due: tuple[bool, ...]) -> _AdamLists:
+        """Member views of the tensors of optimiser ``name`` for the members ``due``
+        (cached)."""
+        key = (name, due)
+        if key not in self._adam_cache:
+            t = self.tensors
+            members = [k for k, d in enumerate(due) if d]
+            lists: list[list[Tensor]] = [
+                [x[k] for k in members for x in t[field]]
+                for field in (name, f"{name}_grad", f"{name}_exp_avg", f"{name}_exp_avg_sq")
+            ]
+            per_tensor = len(t[name])
+            steps = [t[f"{name}_step"][0][k] for k in members]
+            lists.append([s for s in steps for _ in range(per_tensor)])
+            lists.append([t[f"{name}_step"][0]] if all(due) else steps)
+            self._adam_cache[key] = _AdamLists(*lists)
+        return self._adam_cache[key]
+
+    def _target_lists(self, due: tuple[bool, ...]) -> tuple[list[Tensor], list[Tensor]]:
+        """Member views ``(targets, online)`` of the soft update of the members ``due``."""
+        if due not in self._target_cache:
+            t = self.tensors
+            members = [k for k, d in enumerate(due) if d]
+            targets = [x[k] for k in members for x in (*t["actor_target"], *t["critic_target"])]
+            online = [x[k] for k in members for x in (*t["actor"], *t["critic"])]
+            self._target_cache[due] = (targets, online)
+        return self._target_cache[due]
+
+
+def _unsqueeze1(b: Tensor) -> Tensor:
+    return b.unsqueeze(1)
+
+
+def _pairs(tensors: list[Tensor]) -> list[tuple[Tensor, Tensor]]:
+    return list(zip(tensors[0::2], tensors[1::2], strict=True))
+
+
+def _layers(
+    tensors: list[Tensor], weight: Callable[[Tensor], Tensor], bias: Callable[[Tensor], Tensor]
+) -> list[tuple[Tensor, Tensor]]:
+    return [(weight(w), bias(b)) for w, b in _pairs(tensors)]
+
+
+class _Workspace:
+    """Every intermediate of :meth:`_Stack.step`, allocated once per batch size."""
+
+    def __init__(self, stack: _Stack, batch_size: int, obs_dim: int) -> None:
+        K, B = stack.members, batch_size
+        actor_out_sizes = [w.shape[2] for w, _ in stack.actor_layers]
+        critic_sizes = [w.shape[1] for w, _ in stack.critic_layers]  # layer inputs
+        critic_out_sizes = [w.shape[2] for w, _ in stack.critic_layers]
+        weight = stack.critic_layers[0][0]
+        new = weight.new_empty
+        self.noise = new((K, B, actor_out_sizes[-1]))
+        self.target = new((K, B))
+        self.critic_error = new((K, 2, B))
+        self.critic_in = new((K, 2, B, critic_sizes[0]))
+        self.critic_in_heads = self.critic_in.view(2 * K, B, critic_sizes[0])
+        self.critic_out = [new((2 * K, B, n)) for n in critic_out_sizes]
+        self.critic_grad_in = [new((2 * K, B, n)) for n in critic_sizes]
+        self.actor_out = [new((K, B, n)) for n in actor_out_sizes]
+        self.actor_grad_in = [new((K, B, w.shape[1])) for w, _ in stack.actor_layers]
+        self.actor_in = new((K, B, critic_sizes[0]))
+        self.q1_out = [new((K, B, n)) for n in critic_out_sizes]
+        self.q1_grad_in = [new((K, B, n)) for n in critic_sizes]
+        self.q1_grad_in[0] = new((K, B, critic_sizes[0] - obs_dim))
+        self.q1_grad_out = new((K, B, 1)).fill_(-1.0 / B)
+
+
+def _actor_forward(layers: list[tuple[Tensor, Tensor]], x: Tensor, outs: list[Tensor]) -> Tensor:
+    """μ of every member, ``(K, B, action_dim)``; layer outputs into ``outs``."""
+    for i, (weight, bias) in enumerate(layers):
+        x = torch.baddbmm(bias, x, weight, out=outs[i])
+        x = x.relu_() if i < len(layers) - 1 else x.tanh_()
+    return x
+
+
+def _critic_forward(layers: list[tuple[Tensor, Tensor]], x: Tensor, outs: list[Tensor]) -> Tensor:
+    """Q of every head, ``(heads, B, 1)``; layer outputs into ``outs``."""
+    for i, (weight, bias) in enumerate(layers):
+        x = torch.baddbmm(bias, x, weight, out=outs[i])
+        if i < len(layers) - 1:
+            x = x.relu_()
+    return x
+
+
+def _critic_backward(
+    layers: list[tuple[Tensor, Tensor]],
+    grads: list[tuple[Tensor, Tensor]],
+    x: Tensor,
+    outs: list[Tensor],
+    grad: Tensor,
+    grad_ins: list[Tensor],
+) -> None:
+    """Weight and bias gradients of the critic heads (``(in, out)`` weights) into
+    ``grads``, from ``grad`` = ∂loss/∂Q ``(heads, B, 1)``."""
+    for i in range(len(layers) - 1, -1, -1):
+        inputs = outs[i - 1] if i > 0 else x
+        torch.bmm(inputs.transpose(1, 2), grad, out=grads[i][0])
+        torch.sum(grad, dim=1, keepdim=True, out=grads[i][1])
+        if i > 0:
+            grad = torch.bmm(grad, layers[i][0].transpose(1, 2), out=grad_ins[i])
+            grad = _relu_backward_(grad, inputs)
+
+
+def _actor_backward(
+    layers: list[tuple[Tensor, Tensor]],
+    grads: list[tuple[Tensor, Tensor]],
+    x: Tensor,
+    outs: list[Tensor],
+    grad: Tensor,
+    grad_ins: list[Tensor],
+) -> None:
+    """Weight and bias gradients of the actors (``(out, in)`` weights) into ``grads``, from
+    ``grad`` = ∂loss/∂(pre-tanh output) ``(K, B, action_dim)``."""
+    for i in range(len(layers) - 1, -1, -1):
+        inputs = outs[i - 1] if i > 0 else x
+        torch.bmm(grad.transpose(1, 2), inputs, out=grads[i][0])
+        torch.sum(grad, dim=1, out=grads[i][1])
+        if i > 0:
+            grad = torch.bmm(grad, layers[i][0].transpose(1, 2), out=grad_ins[i])
+            grad = _relu_backward_(grad, inputs)
+
+
+@dataclass(frozen=True)
+class _AdamHyper:
+    lr: float
+    beta1: float
+    beta2: float
+    eps: float
+    weight_decay: float
+
+
+@dataclass(frozen=True)
+class _Hyper:
+    """What :meth:`_Stack.step` needs of the configuration and the optimisers."""
+
+    gamma: float
+    tau: float
+    policy_noise: float
+    noise_clip: float
+    loss: str
+    actor_adam: _AdamHyper
+    critic_adam: _AdamHyper
+
+    @classmethod
+    def of(cls, agent: TD3) -> _Hyper:
+        c = agent.config
+        return cls(
+            c.gamma,
+            c.tau,
+            c.policy_noise,
+            c.noise_clip,
+            c.loss,
+            _adam_hyper(agent.actor_optimizer),
+            _adam_hyper(agent.critic_optimizer),
+        )
+
+
+def _adam_hyper(optimizer: torch.optim.Optimizer) -> _AdamHyper:
+    (group,) = optimizer.param_groups
+    beta1, beta2 = group["betas"]
+    return _AdamHyper(float(group["lr"]), beta1, beta2, group["eps"], group["weight_decay"])
+
+
+class _AdamLists(NamedTuple):
+    """The tensors of one Adam step: per parameter its value, gradient, moments and step
+    counter (``steps``); ``counters``: the tensors that hold those counters, once each."""
+
+    params: list[Tensor]
+    grads: list[Tensor]
+    exp_avgs: list[Tensor]
+    exp_avg_sqs: list[Tensor]
+    steps: list[Tensor]
+    counters: list[Tensor]
+
+
+def _adam(lists: _AdamLists, hyper: _AdamHyper) -> None:
+    """One Adam step, the kernel ``torch.optim.Adam(fused=True)`` runs."""
+    torch._foreach_add_(lists.counters, 1.0)
+    torch._fused_adam_(
+        lists.params,
+        lists.grads,
+        lists.exp_avgs,
+        lists.exp_avg_sqs,
+        [],
+        lists.steps,
+        lr=hyper.lr,
+        beta1=hyper.beta1,
+        beta2=hyper.beta2,
+        weight_decay=hyper.weight_decay,
+        eps=hyper.eps,
+        amsgrad=False,
+        maximize=False,
+    )
+
+
 # --- The agent --------------------------------------------------------------------------
+
+
+def _copy_state(x: Any) -> Any:
+    """A deep copy of a state (nested dicts, lists and tuples) whose tensors are compact
+    clones: a batch member's parameters are views of the batch's stacked tensors, which a
+    plain deep copy would copy whole."""
+    if isinstance(x, Tensor):
+        return x.detach().clone(memory_format=torch.contiguous_format)
+    if isinstance(x, dict):
+        return type(x)((k, _copy_state(v)) for k, v in x.items())
+    if isinstance(x, list | tuple):
+        return type(x)(_copy_state(v) for v in x)
+    return copy.deepcopy(x)
 
 
 def _stream_seed(seed: int, stream: str) -> int:
@@ -469,12 +960,6 @@ class TD3:
         self.critic_optimizer = torch.optim.Adam(
             self.critic.parameters(), lr=config.critic_lr, fused=True
         )
-        self._online: list[Tensor] = [*self.actor.parameters(), *self.critic.parameters()]
-        self._targets: list[Tensor] = [
-            *self.actor_target.parameters(),
-            *self.critic_target.parameters(),
-        ]
-        self._loss = functional.mse_loss if config.loss == "mse" else functional.huber_loss
 
         self.replay = ReplayBuffer(
             config.buffer_size,
@@ -495,6 +980,9 @@ class TD3:
         self.env_steps = 0
         self.learning_steps = 0
         self.actor_updates = 0
+        self._rows = torch.empty(1, config.batch_size, self.replay.width, device=self.device)
+        self._stack: _Stack
+        _Stack.of([self])  # the learning step's storage; binds the modules to it
 
     # --- Acting -------------------------------------------------------------------------
 
@@ -586,29 +1074,6 @@ class TD3:
         next_q = self.critic_target(torch.cat((next_obs, next_actions), dim=1)).amin(dim=0)
         return rewards + self.config.gamma * (1.0 - dones) * next_q
 
-    def _update_critics(self, batch: Batch) -> Tensor:
-        """One gradient step on both critics; returns the loss (summed over the two)."""
-        target = self.td_target(batch.rewards, batch.next_obs, batch.dones)
-        q = self.critic(torch.cat((batch.obs, batch.actions), dim=1))
-        loss = 2.0 * self._loss(q, target.expand_as(q))  # Σ_i mean_batch ℓ(Q_θi, y)
-        self.critic_optimizer.zero_grad()
-        loss.backward()
-        self.critic_optimizer.step()
-        return loss.detach()
-
-    def _update_actor(self, obs: Tensor) -> Tensor:
-        """One gradient step on the actor, maximising Q_θ1(s, μ_φ(s)); returns its loss."""
-        q1 = self.critic.q1_frozen(torch.cat((obs, self.actor(obs)), dim=1))
-        loss = -q1.mean()
-        self.actor_optimizer.zero_grad()
-        loss.backward()
-        self.actor_optimizer.step()
-        return loss.detach()
-
-    def _update_targets(self) -> None:
-        """Soft update of the target actor and both target critics: θ' ← θ' + τ (θ − θ')."""
-        torch._foreach_lerp_(self._targets, self._online, self.config.tau)
-
     def update(self, n: int = 1) -> dict[str, float]:
         """Make ``n`` learning steps, each on a fresh mini-batch from the replay buffer.
 
@@ -620,21 +1085,26 @@ class TD3:
             ``critic_loss`` of the last step and, if this call updated the actor,
             ``actor_loss`` of its last actor update (−mean Q_θ1(s, μ(s))).
         """
+        hyper = _Hyper.of(self)
+        batch = self.replay.split(self._rows)
+        obs_actions = self._rows[..., : self.obs_dim + self.action_dim]
         critic_loss: Tensor | None = None
         actor_loss: Tensor | None = None
-        for _ in range(n):
-            batch = self.replay.sample()
-            critic_loss = self._update_critics(batch)
+        for i in range(n):
+            self.replay.sample(out=self._rows[0])
+            due = (self.learning_steps + 1) % self.config.policy_delay == 0
+            critic_loss, step_actor_loss = self._stack.step(
+                batch, obs_actions, [self._smoothing], (due,), hyper, report=i == n - 1
+            )
             self.learning_steps += 1
-            if self.learning_steps % self.config.policy_delay == 0:
-                actor_loss = self._update_actor(batch.obs)
-                self._update_targets()
+            if due:
+                actor_loss = step_actor_loss
                 self.actor_updates += 1
         metrics: dict[str, float] = {}
         if critic_loss is not None:
-            metrics["critic_loss"] = float(critic_loss)
+            metrics["critic_loss"] = float(critic_loss[0])
         if actor_loss is not None:
-            metrics["actor_loss"] = float(actor_loss)
+            metrics["actor_loss"] = float(actor_loss[0])
         return metrics
 
     def learn(
@@ -673,7 +1143,7 @@ class TD3:
         """A snapshot of everything a bitwise resume needs: networks, targets, optimisers,
         replay buffer, exploration noise, every generator and the counters. Independent of
         later training; loadable with ``torch.load(weights_only=True)``."""
-        return copy.deepcopy(
+        return _copy_state(
             {
                 "config": dataclasses.asdict(self.config),
                 "actor": self.actor.state_dict(),
@@ -705,6 +1175,7 @@ class TD3:
         self.critic_target.load_state_dict(state["critic_target"])
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self._stack.load_optimizer_state(self)
         self.replay.load_state_dict(state["replay"])
         self.noise.load_state_dict(state["noise"])
         self._smoothing.set_state(state["smoothing_generator"])
@@ -716,4 +1187,148 @@ class TD3:
     def actor_state(self) -> dict[str, Tensor]:
         """The actor alone, for deployment: weights and action bounds (a copy).
         ``Actor.from_state_dict`` rebuilds it; ``actor.to_env(actor(obs))`` acts."""
-        return copy.deepcopy(self.actor.state_dict())
+        return _copy_state(self.actor.state_dict())
+
+
+# --- K agents in one batched update ------------------------------------------------------
+
+#: Configuration fields in which the members of a :class:`TD3Batch` may differ.
+BATCH_MAY_DIFFER = ("seed", "policy_delay")
+
+
+class TD3Batch:
+    """K independent TD3 agents that learn in one batched update (for sweeps: the paper's
+    η = 2, 4, 8 and several seeds at once).
+
+    Each member is an ordinary :class:`TD3` with its own configuration, replay buffer,
+    random streams, Adam state and counters, acting and observing on its own (one
+    environment each); it can still be updated, saved and loaded on its own. What the
+    batch adds is :meth:`update`: one learning step of every member in the same matmuls,
+    K (actor) or 2K (critics) wide, which amortises the per-operation cost that bounds a
+    small network's learning step. Member k of a batch computes what a solo agent of the
+    same configuration computes (to float rounding of the batched matmuls: bitwise on
+    the machines tested, but not promised), and each member counts its own η: its actor
+    and targets move on its own learning steps η, 2η, ... only.
+
+    The members' configurations must agree in every field but :data:`BATCH_MAY_DIFFER`
+    (the network sizes and batch size so that they stack, the rest so that one step
+    serves all), and their spaces must have the same shapes.
+
+    Args:
+        agents: the members, adopted as they are (trained or fresh); from now on their
+            tensors live in the batch's stacked storage.
+    """
+
+    def __init__(self, agents: Sequence[TD3]) -> None:
+        if not agents:
+            raise ValueError("a TD3Batch needs at least one agent")
+        first = agents[0]
+        shared = {
+            k: v for k, v in dataclasses.asdict(first.config).items() if k not in BATCH_MAY_DIFFER
+        }
+        for k, agent in enumerate(agents):
+            mine = dataclasses.asdict(agent.config)
+            differing = sorted(f for f in shared if mine[f] != shared[f])
+            if differing:
+                raise ValueError(f"agent {k}: configuration differs from agent 0 in {differing}")
+            if (agent.obs_dim, agent.action_dim) != (first.obs_dim, first.action_dim):
+                raise ValueError(f"agent {k}: observation or action size differs from agent 0")
+        if len({id(agent) for agent in agents}) != len(agents):
+            raise ValueError("an agent appears twice")
+        self.agents = list(agents)
+        # Stacked in order of η: with delays that divide each other (2, 4, 8) the members
+        # due on a step are then the first few, and only they compute an actor step.
+        self._members = sorted(self.agents, key=lambda agent: agent.config.policy_delay)
+        self._stack = _Stack.of(self._members)
+        batch_size, width = first.config.batch_size, first.replay.width
+        self._rows = torch.empty(len(agents), batch_size, width, device=first.device)
+
+    @classmethod
+    def create(
+        cls,
+        observation_space: spaces.Space[Any],
+        action_space: spaces.Space[Any],
+        configs: Sequence[TD3Config],
+    ) -> TD3Batch:
+        """A batch of fresh agents, one per configuration."""
+        return cls([TD3(observation_space, action_space, config) for config in configs])
+
+    def __len__(self) -> int:
+        return len(self.agents)
+
+    def update(self, n: int = 1) -> list[dict[str, float]]:
+        """Make ``n`` learning steps of every member, each on a fresh mini-batch from the
+        member's own replay buffer; as :meth:`TD3.update` does for each member.
+
+        Returns:
+            Per member, the metrics :meth:`TD3.update` would return.
+        """
+        members = self._members  # in the stack's order
+        hyper = _Hyper.of(members[0])
+        batch = members[0].replay.split(self._rows)
+        obs_actions = self._rows[..., : members[0].obs_dim + members[0].action_dim]
+        smoothing = [agent._smoothing for agent in members]
+        critic_loss: Tensor | None = None
+        actor_loss: list[Tensor | None] = [None] * len(members)
+        for i in range(n):
+            for k, agent in enumerate(members):
+                agent.replay.sample(out=self._rows[k])
+            due = tuple(
+                (agent.learning_steps + 1) % agent.config.policy_delay == 0 for agent in members
+            )
+            critic_loss, step_actor_loss = self._stack.step(
+                batch, obs_actions, smoothing, due, hyper, report=i == n - 1
+            )
+            for k, agent in enumerate(members):
+                agent.learning_steps += 1
+                if due[k]:
+                    actor_loss[k] = step_actor_loss
+                    agent.actor_updates += 1
+        metrics: dict[int, dict[str, float]] = {}
+        for k, agent in enumerate(members):
+            member: dict[str, float] = {}
+            if critic_loss is not None:
+                member["critic_loss"] = float(critic_loss[k])
+            loss = actor_loss[k]
+            if loss is not None:
+                member["actor_loss"] = float(loss[k])
+            metrics[id(agent)] = member
+        return [metrics[id(agent)] for agent in self.agents]
+
+    def learn(
+        self,
+        envs: Sequence[gym.Env[Any, Any]],
+        total_steps: int,
+        *,
+        seeds: Sequence[int | None] | None = None,
+    ) -> list[list[float]]:
+        """:meth:`TD3.learn` for every member at once, member k on ``envs[k]`` (reset with
+        ``seeds[k]``), for ``total_steps`` environment steps each; the learning steps are
+        batched.
+
+        Returns:
+            Per member, the undiscounted return of every episode that ended.
+        """
+        agents = self.agents
+        if len(envs) != len(agents):
+            raise ValueError(f"{len(envs)} environments for {len(agents)} agents")
+        seeds = [None] * len(agents) if seeds is None else list(seeds)
+        obs = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)]
+        returns: list[list[float]] = [[] for _ in agents]
+        episode_return = [0.0] * len(agents)
+        config = agents[0].config
+        for _ in range(total_steps):
+            for k, (agent, env) in enumerate(zip(agents, envs, strict=True)):
+                action = agent.act(obs[k], explore=True)
+                next_obs, reward, terminated, truncated, _ = env.step(action)
+                agent.observe(obs[k], action, float(reward), next_obs, terminated, truncated)
+                episode_return[k] += float(reward)
+                if terminated or truncated:
+                    returns[k].append(episode_return[k])
+                    episode_return[k] = 0.0
+                    obs[k], _ = env.reset()
+                else:
+                    obs[k] = next_obs
+            if all(agent.env_steps >= config.learning_starts for agent in agents):
+                self.update(config.gradient_steps)
+        return returns

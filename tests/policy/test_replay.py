@@ -123,6 +123,23 @@ def test_state_round_trip_resumes_the_same_batches_and_ring(added: int) -> None:
             assert torch.equal(x, y)
 
 
+def test_sampling_into_given_rows_draws_the_same_batch_as_views_of_them() -> None:
+    own = ReplayBuffer(30, OBS, ACT, batch_size=8, seed=4)
+    given = ReplayBuffer(30, OBS, ACT, batch_size=8, seed=4)
+    for buffer in (own, given):
+        buffer.add(*transitions(0, 30))
+    rows = torch.full((3, 8, given.width), -1.0)
+    batch = given.sample(out=rows[1])
+    expected = own.sample()
+    for x, y in zip(batch, expected, strict=True):
+        assert torch.equal(x, y)
+    assert torch.equal(rows[[0, 2]], torch.full((2, 8, given.width), -1.0))  # rest untouched
+    stacked = given.split(rows)  # fields of (K, B, width) rows keep the leading dims
+    assert stacked.obs.shape == (3, 8, OBS) and stacked.dones.shape == (3, 8)
+    assert torch.equal(stacked.next_obs[1], batch.next_obs)
+    assert stacked.obs.data_ptr() == rows.data_ptr()  # views, no copies
+
+
 def test_loading_into_another_shape_is_refused() -> None:
     state = ReplayBuffer(20, OBS, ACT, batch_size=8, seed=0).state_dict()
     with pytest.raises(ValueError, match="capacity"):

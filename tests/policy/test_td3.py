@@ -18,7 +18,7 @@ from torch.nn import functional
 
 from autopilot.params import ParamError
 from policy.presets import PRESETS, preset
-from policy.td3 import TD3, Actor, OrnsteinUhlenbeckNoise, TD3Config
+from policy.td3 import TD3, Actor, OrnsteinUhlenbeckNoise, TD3Batch, TD3Config
 
 OBS_DIM = 5
 OBS_SPACE = spaces.Box(-1.0, 1.0, (OBS_DIM,), np.float32)
@@ -489,6 +489,196 @@ def test_the_paper_presets_differ_where_the_authors_code_does() -> None:
     assert (aerial.loss, terrestrial.loss) == ("huber", "mse")
     with pytest.raises(KeyError, match="presets"):
         preset("submarine", 2)
+
+
+# --- The hand-written learning step -------------------------------------------------------
+
+
+def reference_update(td3: TD3) -> float:
+    """One learning step as autograd and torch.optim compute it (the module-level math of
+    Fujimoto's Algorithm 1), on ``td3``'s own modules; returns the critic loss."""
+    c = td3.config
+    batch = td3.replay.sample()
+    target = td3.td_target(batch.rewards, batch.next_obs, batch.dones)
+    q = td3.critic(torch.cat((batch.obs, batch.actions), 1))
+    ell = functional.mse_loss if c.loss == "mse" else functional.huber_loss
+    loss = 2.0 * ell(q, target.expand_as(q))
+    td3.critic_optimizer.zero_grad()
+    loss.backward()
+    td3.critic_optimizer.step()
+    td3.learning_steps += 1
+    if td3.learning_steps % c.policy_delay == 0:
+        actor_loss = -td3.critic.q1_frozen(torch.cat((batch.obs, td3.actor(batch.obs)), 1)).mean()
+        td3.actor_optimizer.zero_grad()
+        actor_loss.backward()
+        td3.actor_optimizer.step()
+        online = [*td3.actor.parameters(), *td3.critic.parameters()]
+        targets = [*td3.actor_target.parameters(), *td3.critic_target.parameters()]
+        with torch.no_grad():
+            for target_param, param in zip(targets, online, strict=True):
+                target_param.lerp_(param, c.tau)
+        td3.actor_updates += 1
+    return float(loss.detach())
+
+
+def networks(td3: TD3) -> list[Tensor]:
+    return [
+        t
+        for module in (td3.actor, td3.critic, td3.actor_target, td3.critic_target)
+        for t in tensors(module)
+    ]
+
+
+def adam_state(td3: TD3) -> list[Tensor]:
+    out = []
+    for optimizer in (td3.actor_optimizer, td3.critic_optimizer):
+        for state in optimizer.state.values():
+            out += [state["exp_avg"], state["exp_avg_sq"], state["step"].reshape(1)]
+    return out
+
+
+@pytest.mark.parametrize(
+    ("loss", "hidden", "eta"), [("mse", (32, 32), 2), ("huber", (8, 16, 4), 3), ("mse", (16,), 1)]
+)
+def test_the_learning_step_is_the_autograd_step(
+    loss: str, hidden: tuple[int, ...], eta: int
+) -> None:
+    fast = agent(loss=loss, hidden_sizes=hidden, policy_delay=eta, tau=0.1, seed=5)
+    reference = agent(loss=loss, hidden_sizes=hidden, policy_delay=eta, tau=0.1, seed=5)
+    for optimizer in (reference.actor_optimizer, reference.critic_optimizer):
+        optimizer.state.clear()  # torch.optim.Adam's own (lazily created) state
+    fill(fast)
+    fill(reference)
+    assert none_changed(networks(fast), networks(reference))
+    for _ in range(2 * eta + 1):
+        expected_loss = reference_update(reference)
+        assert fast.update(1)["critic_loss"] == pytest.approx(expected_loss, rel=1e-5)
+        for mine, theirs in zip(networks(fast), networks(reference), strict=True):
+            torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)
+    for mine, theirs in zip(adam_state(fast), adam_state(reference), strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-7)
+    assert (fast.learning_steps, fast.actor_updates) == (2 * eta + 1, (2 * eta + 1) // eta)
+
+
+# --- K agents in one batched update -------------------------------------------------------
+
+BATCH_DELAYS = (4, 2, 8, 2)  # not in η order: the batch sorts its stack
+
+
+def solo_and_batch(**changes: Any) -> tuple[list[TD3], TD3Batch]:
+    configs = [
+        dataclasses.replace(SMALL, policy_delay=eta, seed=10 + k, **changes)
+        for k, eta in enumerate(BATCH_DELAYS)
+    ]
+    solos = [TD3(OBS_SPACE, ACTION_SPACE, c) for c in configs]
+    batch = TD3Batch.create(OBS_SPACE, ACTION_SPACE, configs)
+    for k, (solo, member) in enumerate(zip(solos, batch.agents, strict=True)):
+        fill(solo, seed=k)
+        fill(member, seed=k)
+    return solos, batch
+
+
+@pytest.mark.parametrize("loss", ["mse", "huber"])
+def test_each_batch_member_learns_exactly_as_the_solo_agent_of_its_config(loss: str) -> None:
+    solos, batch = solo_and_batch(loss=loss)
+    for n in (5, 1, 4):
+        batch_metrics = batch.update(n)
+        for solo, metrics in zip(solos, batch_metrics, strict=True):
+            assert metrics == pytest.approx(solo.update(n), rel=1e-5)
+    for solo, member in zip(solos, batch.agents, strict=True):
+        eta = member.config.policy_delay
+        assert (member.learning_steps, member.actor_updates) == (10, 10 // eta)
+        assert (solo.learning_steps, solo.actor_updates) == (10, 10 // eta)
+        for mine, theirs in zip(networks(member), networks(solo), strict=True):
+            torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)
+        for mine, theirs in zip(adam_state(member), adam_state(solo), strict=True):
+            torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("delays", [(2, 4, 8), (3, 2, 5)])  # due members a prefix, or not
+def test_each_batch_member_counts_its_own_eta(delays: tuple[int, ...]) -> None:
+    batch = TD3Batch.create(
+        OBS_SPACE,
+        ACTION_SPACE,
+        [dataclasses.replace(SMALL, policy_delay=eta, seed=k) for k, eta in enumerate(delays)],
+    )
+    for member in batch.agents:
+        fill(member)
+    for step in range(1, 11):
+
+        def snapshot(member: TD3) -> dict[str, list[Tensor]]:
+            return {
+                "critic": tensors(member.critic),
+                "delayed": tensors(member.actor)
+                + tensors(member.actor_target)
+                + tensors(member.critic_target),
+            }
+
+        before = [snapshot(m) for m in batch.agents]
+        metrics = batch.update(1)
+        for member, old, member_metrics in zip(batch.agents, before, metrics, strict=True):
+            eta = member.config.policy_delay
+            new = snapshot(member)
+            assert all_changed(old["critic"], new["critic"]), (step, eta)
+            if step % eta == 0:
+                assert all_changed(old["delayed"], new["delayed"]), (step, eta)
+                assert "actor_loss" in member_metrics
+            else:
+                assert none_changed(old["delayed"], new["delayed"]), (step, eta)
+                assert "actor_loss" not in member_metrics
+            assert (member.learning_steps, member.actor_updates) == (step, step // eta)
+
+
+def test_a_batch_member_saves_compactly_and_resumes_as_a_solo_agent() -> None:
+    solos, batch = solo_and_batch()
+    batch.update(3)
+    member = batch.agents[1]
+    state = member.state_dict()
+    solo_params = sum(p.numel() for p in solos[1].actor.parameters())
+    assert sum(t.numel() for t in state["actor"].values()) == solo_params + 6  # + bounds
+    file = io.BytesIO()
+    torch.save(state, file)
+    file.seek(0)
+    resumed = TD3(OBS_SPACE, ACTION_SPACE, member.config)
+    resumed.load_state_dict(torch.load(file, weights_only=True))
+    assert none_changed(networks(resumed), networks(member))
+    batch.update(4)
+    resumed.update(4)
+    for mine, theirs in zip(networks(member), networks(resumed), strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-6)
+    # ... and a member loads a state too, into the batch's storage.
+    member.load_state_dict(state)
+    assert none_changed(tensors(member.actor), [t for k, t in state["actor"].items() if "net" in k])
+    batch.update(1)
+    assert member.learning_steps == 4
+
+
+def test_a_batch_learns_on_one_env_per_member() -> None:
+    configs = [
+        dataclasses.replace(
+            SMALL, start_steps=50, learning_starts=50, policy_delay=eta, seed=k, batch_size=16
+        )
+        for k, eta in enumerate((2, 4))
+    ]
+    envs = [gym.make("Pendulum-v1", max_episode_steps=40) for _ in configs]
+    batch = TD3Batch.create(envs[0].observation_space, envs[0].action_space, configs)
+    returns = batch.learn(envs, 100, seeds=[0, 1])
+    assert [len(r) for r in returns] == [2, 2]
+    counters = [(m.env_steps, m.learning_steps, m.actor_updates) for m in batch.agents]
+    assert counters == [(100, 51, 25), (100, 51, 12)]
+
+
+def test_a_batch_refuses_members_that_cannot_share_a_step() -> None:
+    with pytest.raises(ValueError, match="hidden_sizes"):
+        TD3Batch([agent(), agent(hidden_sizes=(16, 16))])
+    with pytest.raises(ValueError, match="gamma"):
+        TD3Batch([agent(), agent(gamma=0.9)])
+    with pytest.raises(ValueError, match="size"):
+        TD3Batch([agent(), TD3(spaces.Box(-1.0, 1.0, (4,), np.float32), ACTION_SPACE, SMALL)])
+    one = agent()
+    with pytest.raises(ValueError, match="twice"):
+        TD3Batch([one, one])
+    TD3Batch([agent(seed=1, policy_delay=2), agent(seed=2, policy_delay=8)])  # these may differ
 
 
 # --- Learning -----------------------------------------------------------------------------
