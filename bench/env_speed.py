@@ -17,8 +17,8 @@ and are measured for at least 5 s.
 from __future__ import annotations
 
 import argparse
+import functools
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -60,9 +60,8 @@ def steps_per_second(env: Any, num_envs: int, robot: Robot, seconds: float) -> f
     return steps * num_envs / elapsed
 
 
-def single_env(robot: Robot) -> Callable[[], gym.Env[Any, Any]]:
-    cls = AerialNavEnv if robot == "aerial" else TerrestrialNavEnv
-    return cls
+def single_env(robot: Robot) -> type[AerialNavEnv] | type[TerrestrialNavEnv]:
+    return AerialNavEnv if robot == "aerial" else TerrestrialNavEnv
 
 
 def fast_rates(seconds: float) -> list[Row]:
@@ -84,9 +83,9 @@ def full_rates(seconds: float) -> list[Row]:
     the label gives its real-time factor (sim seconds per wall second)."""
     rows = []
     for robot in ROBOTS:
-        cls = single_env(robot)
         full = gym.vector.SyncVectorEnv(
-            [lambda cls=cls: cls(fidelity="full")], autoreset_mode=AutoresetMode.NEXT_STEP
+            [functools.partial(single_env(robot), fidelity="full")],
+            autoreset_mode=AutoresetMode.NEXT_STEP,
         )
         rate = steps_per_second(full, 1, robot, seconds)
         peer = steps_per_second(FastNavVectorEnv(robot, 1), 1, robot, seconds)
