@@ -76,17 +76,19 @@ class _NavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         assert self.full is not None
         return np.array(self.full.goal)
 
-    def rng_state(self) -> dict[str, Any]:
-        """The env's random streams between episodes, for an exact resume of training;
-        the next :meth:`reset` without a seed continues from :meth:`set_rng_state`."""
+    def snapshot(self) -> dict[str, Any]:
+        """The env's state and random streams for an exact resume of training: at any step
+        at the fast level, between episodes at the full level (the vehicle's physical
+        state is not captured). After :meth:`restore`, a step or a :meth:`reset` without
+        a seed continues as the snapshotted env would have."""
         core = self.fast or self.full
         assert core is not None
-        return core.rng_state()
+        return core.snapshot()
 
-    def set_rng_state(self, state: dict[str, Any]) -> None:
+    def restore(self, state: dict[str, Any]) -> None:
         core = self.fast or self.full
         assert core is not None
-        core.set_rng_state(state)
+        core.restore(state)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

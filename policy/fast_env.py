@@ -212,18 +212,25 @@ class FastNavCore:
         """Whether :meth:`seed` has been called."""
         return self._seeded
 
-    def rng_state(self) -> dict[str, Any]:
-        """Every env's random streams, for an exact resume (:meth:`set_rng_state`)."""
+    _DYNAMIC = ("position", "yaw", "speed", "climb", "yaw_rate", "speed_command", "goal",
+                "previous_action", "steps")  # fmt: skip
+
+    def snapshot(self) -> dict[str, Any]:
+        """Everything the envs' future depends on — state and random streams — for an exact
+        resume at any step (:meth:`restore`)."""
         return {
+            **{name: getattr(self, name).copy() for name in self._DYNAMIC},
             "episodes": [g.bit_generator.state for g in self._episode_rngs],
             "noise": [g.bit_generator.state for g in self._noise_rngs],
             "noise_block": self._noise_block.copy(),
             "noise_next": self._noise_next,
         }
 
-    def set_rng_state(self, state: dict[str, Any]) -> None:
-        """Continue from an :meth:`rng_state`; the envs count as seeded."""
+    def restore(self, state: dict[str, Any]) -> None:
+        """Continue from a :meth:`snapshot`; the envs count as seeded."""
         self.seed([0] * self.num_envs)
+        for name in self._DYNAMIC:
+            getattr(self, name)[...] = state[name]
         for g, saved in zip(self._episode_rngs, state["episodes"], strict=True):
             g.bit_generator.state = saved
         for g, saved in zip(self._noise_rngs, state["noise"], strict=True):

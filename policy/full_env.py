@@ -134,15 +134,16 @@ class FullNavCore:
         """Whether :meth:`seed` has been called."""
         return self._seeded
 
-    def rng_state(self) -> dict[str, Any]:
-        """The env's random streams, for an exact resume (:meth:`set_rng_state`)."""
+    def snapshot(self) -> dict[str, Any]:
+        """The env's random streams, for an exact resume *between episodes*
+        (:meth:`restore`; the vehicle's own state is not captured)."""
         return {
             "episodes": self._episode_rng.bit_generator.state,
             "vehicle": self._vehicle_seeds.bit_generator.state,
         }
 
-    def set_rng_state(self, state: dict[str, Any]) -> None:
-        """Continue from an :meth:`rng_state`; the env counts as seeded."""
+    def restore(self, state: dict[str, Any]) -> None:
+        """Continue from a :meth:`snapshot`; the env counts as seeded."""
         self.seed(0)
         self._episode_rng.bit_generator.state = state["episodes"]
         self._vehicle_seeds.bit_generator.state = state["vehicle"]

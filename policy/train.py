@@ -30,6 +30,7 @@ import json
 import math
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,7 +42,7 @@ from policy.envs import AerialNavEnv, Fidelity, TerrestrialNavEnv
 from policy.policy_file import TrainingRecord, atomic_save, git_commit, save_policy
 from policy.presets import preset
 from policy.tasks import TASKS, Outcome, Robot
-from policy.td3 import TD3, TD3Config
+from policy.td3 import TD3, TD3Batch, TD3Config
 from sitl.world import World, load_world
 
 CSV_FIELDS = (
@@ -133,7 +134,7 @@ def make_env(
 
 
 class _Run:
-    """The mutable state of a run between episodes (what the checkpoint holds)."""
+    """The counters and moving windows of a run between episodes (in the checkpoint)."""
 
     def __init__(self) -> None:
         self.episodes = 0
@@ -143,6 +144,8 @@ class _Run:
         self.wall_s = 0.0
 
     def moving(self) -> tuple[float, float]:
+        if not self.rewards:
+            return math.nan, math.nan
         return float(np.mean(self.rewards)), float(np.mean(self.successes))
 
     def state_dict(self) -> dict[str, Any]:
@@ -162,6 +165,161 @@ class _Run:
         self.wall_s = state["wall_s"]
 
 
+class _Member:
+    """One run of a (possibly one-member) group: its env, agent, files and episode."""
+
+    def __init__(
+        self, settings: TrainSettings, out_dir: Path, resume: bool, command: str, commit: str
+    ) -> None:
+        self.settings = settings
+        self.out_dir = out_dir = Path(out_dir)
+        self.command, self.commit = command, commit
+        self.spec = TASKS[settings.robot]
+        self.config = config = settings.td3_config()
+        world = load_world(settings.world_name())
+        self.env = make_env(settings.robot, world, settings.fidelity)
+        self.agent = TD3(self.env.observation_space, self.env.action_space, config)
+        self.run = _Run()
+        settings_path = out_dir / "settings.json"
+        checkpoint_path = out_dir / "checkpoint.pt"
+        if resume and checkpoint_path.exists():
+            _check_same_run(settings_path, settings)
+            # Our own file, with numpy generator states in it: not a weights-only load.
+            state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+            self.agent.load_state_dict(state["agent"])
+            self.env.restore(state["env"])
+            self.run.load_state_dict(state["run"])
+            _truncate_csv(out_dir / "episodes.csv", self.run.episodes)
+        elif settings_path.exists() and not resume:
+            raise FileExistsError(f"{out_dir} already holds a run; pass resume to continue it")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        record = {"settings": dataclasses.asdict(settings), "td3": dataclasses.asdict(config)}
+        settings_path.write_text(json.dumps(record, indent=2) + "\n")
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.writer = SummaryWriter(str(out_dir / "tensorboard"), purge_step=self.run.episodes)
+        self.csv_file = (out_dir / "episodes.csv").open("a", newline="")
+        self.rows = csv.DictWriter(self.csv_file, fieldnames=CSV_FIELDS)
+        if self.run.episodes == 0:
+            self.rows.writeheader()
+        self.done = _budget_spent(settings, self.run.episodes, self.agent.env_steps)
+        self.updates_at_start = self.agent.learning_steps
+        self.wall_at_start = self.run.wall_s
+        first_seed = settings.seed if self.run.episodes == 0 else None
+        self.obs, _ = self.env.reset(seed=first_seed)
+        self.episode_reward, self.episode_steps = 0.0, 0
+        self.metrics: dict[str, float] = {}
+        self.ended: dict[str, Any] | None = None
+
+    def act_and_step(self) -> None:
+        """One environment step of Algorithm 1 (the learning step is the group's)."""
+        agent, env = self.agent, self.env
+        action = agent.act(self.obs, explore=True)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        agent.observe(self.obs, action, reward, next_obs, terminated, truncated)
+        self.episode_reward += reward
+        self.episode_steps += 1
+        self.obs = next_obs
+        self.ended = info if (terminated or truncated) else None
+
+    def after_learning(self, started: float) -> bool:
+        """Book an episode that ended on this step and reset the env; True when the
+        run's budget has just been spent."""
+        info = self.ended
+        if info is None:
+            return False
+        run, agent = self.run, self.agent
+        outcome = Outcome(info["outcome"])
+        run.episodes += 1
+        run.rewards.append(self.episode_reward)
+        run.successes.append(outcome is Outcome.SUCCESS)
+        run.wall_s = self.wall_at_start + time.perf_counter() - started
+        moving_reward, moving_success = run.moving()
+        self.rows.writerow(
+            {
+                "episode": run.episodes,
+                "reward": self.episode_reward,
+                "outcome": outcome.name.lower(),
+                "steps": self.episode_steps,
+                "sim_time_s": f"{float(info['time_s']):.3f}",
+                "env_steps": agent.env_steps,
+                "learning_steps": agent.learning_steps,
+                "moving_reward": f"{moving_reward:.4f}",
+                "moving_success": f"{moving_success:.4f}",
+                "wall_s": f"{run.wall_s:.2f}",
+            }
+        )
+        self.csv_file.flush()
+        _log_scalars(self.writer, run.episodes, self.episode_reward, self.episode_steps,
+                     moving_reward, moving_success, self.updates_per_s(started),
+                     self.metrics)  # fmt: skip
+        if len(run.rewards) == MOVING_WINDOW and moving_reward > run.best_moving_reward:
+            run.best_moving_reward = moving_reward
+            self.save_actor("best")
+        self.done = _budget_spent(self.settings, run.episodes, agent.env_steps)
+        if self.done or run.episodes % self.settings.checkpoint_every == 0:
+            self.checkpoint()  # before the reset: a resume starts with that reset
+        if not self.done:
+            self.obs, _ = self.env.reset()
+            self.episode_reward, self.episode_steps = 0.0, 0
+        return self.done
+
+    def updates_per_s(self, started: float) -> float:
+        elapsed = max(time.perf_counter() - started, 1e-9)
+        return (self.agent.learning_steps - self.updates_at_start) / elapsed
+
+    def checkpoint(self) -> None:
+        """At an episode boundary: the next reset continues the env's streams."""
+        state = {
+            "agent": self.agent.state_dict(),
+            "env": self.env.snapshot(),
+            "run": self.run.state_dict(),
+        }
+        atomic_save(state, self.out_dir / "checkpoint.pt")
+
+    def save_actor(self, selection: str) -> None:
+        s, run = self.settings, self.run
+        record = TrainingRecord(
+            eta=s.eta,
+            seed=s.seed,
+            preset=s.preset or s.robot,
+            world=s.world_name(),
+            fidelity=s.fidelity,
+            episodes=run.episodes,
+            env_steps=self.agent.env_steps,
+            command=self.command,
+            commit=self.commit,
+            selection=selection,
+            moving_average_reward=run.moving()[0],
+        )
+        path = self.out_dir / f"{selection}_actor.pt"
+        save_policy(path, self.agent.actor_state(), self.spec, record)
+
+    def finish(self, started: float) -> TrainResult:
+        """The final actor (and the best one, if the window never filled)."""
+        run = self.run
+        window_never_full = run.best_moving_reward == -math.inf
+        if window_never_full:  # the best of fewer episodes than the window: the last actor
+            self.save_actor("best")
+        self.save_actor("final")
+        final_reward, final_success = run.moving()
+        return TrainResult(
+            out_dir=self.out_dir,
+            episodes=run.episodes,
+            env_steps=self.agent.env_steps,
+            learning_steps=self.agent.learning_steps,
+            best_moving_reward=final_reward if window_never_full else run.best_moving_reward,
+            final_moving_reward=final_reward,
+            final_moving_success=final_success,
+            wall_s=run.wall_s,
+            updates_per_s=self.updates_per_s(started),
+        )
+
+    def close(self) -> None:
+        self.csv_file.close()
+        self.writer.close()
+
+
 def train(
     settings: TrainSettings,
     out_dir: Path,
@@ -176,153 +334,68 @@ def train(
         FileExistsError: ``out_dir`` already holds a run and ``resume`` is false.
         ValueError: on resume, the settings differ from the run's (other than a budget).
     """
-    out_dir = Path(out_dir)
-    settings_path = out_dir / "settings.json"
-    checkpoint_path = out_dir / "checkpoint.pt"
-    if settings.threads is not None:
-        torch.set_num_threads(settings.threads)
-    config = settings.td3_config()
-    spec = TASKS[settings.robot]
-    env = make_env(settings.robot, load_world(settings.world_name()), settings.fidelity)
-    agent = TD3(env.observation_space, env.action_space, config)
-    run = _Run()
-    if resume and checkpoint_path.exists():
-        _check_same_run(settings_path, settings)
-        # Our own file, with numpy generator states in it: not a weights-only load.
-        state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-        agent.load_state_dict(state["agent"])
-        env.set_rng_state(state["env_rng"])
-        run.load_state_dict(state["run"])
-        _truncate_csv(out_dir / "episodes.csv", run.episodes)
-    elif settings_path.exists() and not resume:
-        raise FileExistsError(f"{out_dir} already holds a run; pass resume to continue it")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    settings_path.write_text(
-        json.dumps(
-            {"settings": dataclasses.asdict(settings), "td3": dataclasses.asdict(config)},
-            indent=2,
-        )
-        + "\n"
-    )
-    from torch.utils.tensorboard import SummaryWriter
+    return train_group([settings], [out_dir], resume=resume, command=command,
+                       progress=progress)[0]  # fmt: skip
 
-    writer = SummaryWriter(str(out_dir / "tensorboard"), purge_step=run.episodes)
-    csv_file = (out_dir / "episodes.csv").open("a", newline="")
-    rows = csv.DictWriter(csv_file, fieldnames=CSV_FIELDS)
-    if run.episodes == 0:
-        rows.writeheader()
+
+def train_group(
+    settings: Sequence[TrainSettings],
+    out_dirs: Sequence[Path],
+    *,
+    resume: bool = False,
+    command: str = "",
+    progress: bool = True,
+) -> list[TrainResult]:
+    """Train (or resume) several independent runs in lockstep, their learning steps
+    batched (:class:`policy.td3.TD3Batch`): every run steps its own env once and learns
+    once per loop, so each is the run :func:`train` would make alone, at a fraction of
+    the cost per run. The runs may differ only in η, seed, budget and checkpoint period
+    (the batch's condition); each writes its own run directory. A run whose budget is
+    spent leaves the group; the others go on.
+    """
+    if len(settings) != len(out_dirs) or not settings:
+        raise ValueError("one output directory per run, and at least one run")
+    if settings[0].threads is not None:
+        torch.set_num_threads(settings[0].threads)
     commit = git_commit()
-
-    def record(selection: str) -> TrainingRecord:
-        moving = run.moving()[0] if run.rewards else math.nan
-        return TrainingRecord(
-            eta=settings.eta,
-            seed=settings.seed,
-            preset=settings.preset or settings.robot,
-            world=settings.world_name(),
-            fidelity=settings.fidelity,
-            episodes=run.episodes,
-            env_steps=agent.env_steps,
-            command=command,
-            commit=commit,
-            selection=selection,
-            moving_average_reward=moving,
-        )
-
-    def checkpoint() -> None:
-        atomic_save(
-            {"agent": agent.state_dict(), "env_rng": env.rng_state(), "run": run.state_dict()},
-            checkpoint_path,
-        )
-
-    bar = _progress_bar(settings, run.episodes, agent.env_steps) if progress else None
-    first_reset_seed: int | None = settings.seed if run.episodes == 0 else None
+    members = [
+        _Member(s, d, resume, command, commit) for s, d in zip(settings, out_dirs, strict=True)
+    ]
     started = time.perf_counter()
-    wall_at_start = run.wall_s
-    updates_at_start = agent.learning_steps
+    bar = _progress_bar(members) if progress else None
+    active = [m for m in members if not m.done]
     try:
-        while not _budget_spent(settings, run.episodes, agent.env_steps):
-            reward, outcome, steps, sim_time_s, metrics = _episode(agent, env, first_reset_seed)
-            first_reset_seed = None
-            run.episodes += 1
-            run.rewards.append(reward)
-            run.successes.append(outcome is Outcome.SUCCESS)
-            run.wall_s = wall_at_start + time.perf_counter() - started
-            moving_reward, moving_success = run.moving()
-            rows.writerow(
-                {
-                    "episode": run.episodes,
-                    "reward": reward,
-                    "outcome": outcome.name.lower(),
-                    "steps": steps,
-                    "sim_time_s": f"{sim_time_s:.3f}",
-                    "env_steps": agent.env_steps,
-                    "learning_steps": agent.learning_steps,
-                    "moving_reward": f"{moving_reward:.4f}",
-                    "moving_success": f"{moving_success:.4f}",
-                    "wall_s": f"{run.wall_s:.2f}",
-                }
-            )
-            csv_file.flush()
-            elapsed = time.perf_counter() - started
-            updates_per_s = (agent.learning_steps - updates_at_start) / max(elapsed, 1e-9)
-            _log_scalars(writer, run.episodes, reward, steps, moving_reward, moving_success,
-                         updates_per_s, metrics)  # fmt: skip
-            if len(run.rewards) == MOVING_WINDOW and moving_reward > run.best_moving_reward:
-                run.best_moving_reward = moving_reward
-                save_policy(out_dir / "best_actor.pt", agent.actor_state(), spec, record("best"))
-            if run.episodes % settings.checkpoint_every == 0:
-                checkpoint()
-            if bar is not None:
-                bar.update(1 if settings.episodes is not None else steps)
-                bar.set_postfix_str(
-                    f"ep {run.episodes} success {moving_success:.0%} "
-                    f"reward {moving_reward:.1f} {updates_per_s:.0f} upd/s"
-                )
+        while active:
+            batch = TD3Batch([m.agent for m in active]) if len(active) > 1 else None
+            while True:
+                for m in active:
+                    m.act_and_step()
+                _learn(active, batch)
+                finished = [m for m in active if m.after_learning(started)]
+                if bar is not None and any(m.ended is not None for m in active):
+                    _show_progress(bar, members, started)
+                if finished:
+                    active = [m for m in active if not m.done]
+                    break
     finally:
         if bar is not None:
             bar.close()
-        csv_file.close()
-        writer.close()
-    checkpoint()
-    window_never_full = run.best_moving_reward == -math.inf
-    if window_never_full:  # the best of fewer episodes than the window: the last actor
-        save_policy(out_dir / "best_actor.pt", agent.actor_state(), spec, record("best"))
-    save_policy(out_dir / "final_actor.pt", agent.actor_state(), spec, record("final"))
-    elapsed = time.perf_counter() - started
-    final_reward, final_success = run.moving()
-    return TrainResult(
-        out_dir=out_dir,
-        episodes=run.episodes,
-        env_steps=agent.env_steps,
-        learning_steps=agent.learning_steps,
-        best_moving_reward=final_reward if window_never_full else run.best_moving_reward,
-        final_moving_reward=final_reward,
-        final_moving_success=final_success,
-        wall_s=run.wall_s,
-        updates_per_s=(agent.learning_steps - updates_at_start) / max(elapsed, 1e-9),
-    )
+        for m in members:
+            m.close()
+    return [m.finish(started) for m in members]
 
 
-def _episode(
-    agent: TD3, env: AerialNavEnv | TerrestrialNavEnv, seed: int | None
-) -> tuple[float, Outcome, int, float, dict[str, float]]:
-    """One episode of Algorithm 1; returns (reward, outcome, steps, sim time, last losses)."""
-    obs, _ = env.reset(seed=seed)
-    total, steps = 0.0, 0
-    metrics: dict[str, float] = {}
-    learning_starts, gradient_steps = agent.config.learning_starts, agent.config.gradient_steps
-    while True:
-        action = agent.act(obs, explore=True)
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        agent.observe(obs, action, reward, next_obs, terminated, truncated)
-        if agent.env_steps >= learning_starts:
-            metrics = agent.update(gradient_steps) or metrics
-        total += reward
-        steps += 1
-        obs = next_obs
-        if terminated or truncated:
-            return total, Outcome(info["outcome"]), steps, float(info["time_s"]), metrics
+def _learn(active: list[_Member], batch: TD3Batch | None) -> None:
+    """One learning step per run past ``learning_starts`` (the runs share it when all are)."""
+    config = active[0].config
+    ready = [m.agent.env_steps >= m.config.learning_starts for m in active]
+    if batch is not None and all(ready):
+        for m, metrics in zip(active, batch.update(config.gradient_steps), strict=True):
+            m.metrics = metrics or m.metrics
+        return
+    for m, is_ready in zip(active, ready, strict=True):
+        if is_ready:
+            m.metrics = m.agent.update(m.config.gradient_steps) or m.metrics
 
 
 def _budget_spent(settings: TrainSettings, episodes: int, env_steps: int) -> bool:
@@ -351,12 +424,27 @@ def _log_scalars(
         writer.add_scalar(f"loss/{name}", value, episode)
 
 
-def _progress_bar(settings: TrainSettings, episodes: int, env_steps: int) -> Any:
+def _progress_bar(members: list[_Member]) -> Any:
     from tqdm import tqdm
 
-    if settings.episodes is not None:
-        return tqdm(total=settings.episodes, initial=episodes, unit="ep", dynamic_ncols=True)
-    return tqdm(total=settings.steps, initial=env_steps, unit="step", dynamic_ncols=True)
+    by_episodes = members[0].settings.episodes is not None
+    total = sum((m.settings.episodes or m.settings.steps or 0) for m in members)
+    done = sum((m.run.episodes if by_episodes else m.agent.env_steps) for m in members)
+    return tqdm(total=total, initial=done, unit="ep" if by_episodes else "step",
+                dynamic_ncols=True)  # fmt: skip
+
+
+def _show_progress(bar: Any, members: list[_Member], started: float) -> None:
+    """Episodes (or steps) of all runs; per run η, moving success and reward; updates/s."""
+    by_episodes = members[0].settings.episodes is not None
+    bar.n = sum((m.run.episodes if by_episodes else m.agent.env_steps) for m in members)
+    parts = []
+    for m in members:
+        reward, success = m.run.moving()
+        parts.append(f"η{m.settings.eta} ep {m.run.episodes} {success:.0%} {reward:.1f}")
+    rate = sum(m.updates_per_s(started) for m in members)
+    bar.set_postfix_str(f"{'; '.join(parts)}; {rate:.0f} upd/s", refresh=False)
+    bar.refresh()
 
 
 def _check_same_run(settings_path: Path, settings: TrainSettings) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import time
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from policy.evaluate import episode_seeds, evaluate_policy, write_report
 from policy.policy_file import PolicyFileError, export_torchscript, load_policy, save_policy
 from policy.tasks import AERIAL, TERRESTRIAL
 from policy.td3 import TD3
-from policy.train import CSV_FIELDS, TrainSettings, make_env, train
+from policy.train import CSV_FIELDS, TrainSettings, make_env, train, train_group
 from sitl.world import SpawnRules, World
 
 TINY = {
@@ -229,3 +230,24 @@ def test_td3_learns_an_easy_case(tmp_path: Path) -> None:
                                 str(world_file), episodes=50, seed=1)  # fmt: skip
     print(report.summary_line())
     assert report.success_rate >= 0.8
+
+
+def test_group_runs_equal_solo_runs(tmp_path: Path) -> None:
+    """Runs trained together (batched learning steps) are the runs trained alone, and a
+    group stopped and resumed is the uninterrupted group."""
+    group = [_tiny(5), dataclasses.replace(_tiny(4), eta=4, seed=9)]
+    dirs = [tmp_path / "g2", tmp_path / "g4"]
+    results = train_group(group, dirs, progress=False)
+    assert [r.episodes for r in results] == [5, 4]
+    for settings, directory in zip(group, dirs, strict=True):
+        solo = tmp_path / f"solo-{settings.eta}"
+        train(settings, solo, progress=False)
+        assert _rows(solo / "episodes.csv") == _rows(directory / "episodes.csv")
+        a = load_policy(solo / "final_actor.pt").actor.state_dict()
+        b = load_policy(directory / "final_actor.pt").actor.state_dict()
+        assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
+    split = [tmp_path / "s2", tmp_path / "s4"]
+    train_group([dataclasses.replace(s, episodes=2) for s in group], split, progress=False)
+    train_group(group, split, resume=True, progress=False)
+    for directory, resumed in zip(dirs, split, strict=True):
+        assert _rows(directory / "episodes.csv") == _rows(resumed / "episodes.csv")
