@@ -94,6 +94,7 @@ def _train(args: argparse.Namespace) -> int:
         preset=args.preset,
         checkpoint_every=args.checkpoint_every,
         threads=args.threads,
+        envs=args.envs,
     )
     out = args.resume or args.out
     result = train(settings, out, resume=args.resume is not None, command=_command_line())
@@ -262,6 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--preset", help="TD3 preset (default: the robot's)")
     train.add_argument("--checkpoint-every", type=int, default=25, help="episodes")
     train.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    train.add_argument(
+        "--envs", type=int, default=1,
+        help="fast envs stepped together per run (default 1, the paper's protocol)",
+    )  # fmt: skip
     where = train.add_mutually_exclusive_group(required=True)
     where.add_argument("--out", type=Path, help="new run directory")
     where.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR")
@@ -275,6 +280,13 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seed", type=int, default=0, help="seed of the episode list")
     evaluate.add_argument("--out", type=Path, help="write JSON, markdown and pictures here")
     evaluate.set_defaults(handler=_eval)
+
+    reproduce = commands.add_parser(
+        "reproduce", help="re-run the paper's study: train and evaluate every (robot, η, seed)"
+    )
+    from policy.study import configure_parser
+
+    configure_parser(reproduce)
 
     export = commands.add_parser("export", help="export a policy file to TorchScript")
     export.add_argument("--policy", type=Path, required=True)

@@ -388,6 +388,14 @@ class FastNavVectorEnv(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArr
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._autoreset = np.zeros(num_envs, dtype=bool)
 
+    def snapshot(self) -> dict[str, Any]:
+        """The envs' state, streams and pending autoresets, for an exact resume."""
+        return {"core": self.core.snapshot(), "autoreset": self._autoreset.copy()}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.core.restore(state["core"])
+        self._autoreset = state["autoreset"].copy()
+
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:

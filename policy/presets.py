@@ -9,6 +9,10 @@ and 8, so :func:`preset` takes it as an argument.
   actions 0..0.25 m/s and ±0.25 rad/s, 250-step episodes).
 - ``aerial``: the authors' earlier UAV code (the paper, §III-B: 26-D state, actions
   0..0.25 m/s, ±0.25 m/s and ±0.25 rad, 500-step episodes).
+- ``vector``: this project's preset for ``navstack train --envs 16`` (16 fast envs per
+  run): Fujimoto's networks and rates, more exploration noise, one learning step per 8
+  transitions. With it the aerial task is learnt in minutes where the one-env protocol of
+  the paper's budget is not (docs/policy.md has the numbers).
 - ``fujimoto``: the reference TD3 code of Fujimoto et al. (``TD3.py``, ``main.py``; the
   ICML 2018 paper itself used 400-300 networks), for comparison.
 - ``sb3``: Stable-Baselines3's ``TD3`` defaults, for comparison.
@@ -40,6 +44,7 @@ _AUTHORS_T = "authors' terrestrial code"
 _AUTHORS_A = "authors' earlier UAV code"
 _FUJIMOTO = "Fujimoto et al.'s TD3 code (TD3.py, main.py)"
 _SB3 = "Stable-Baselines3 TD3 defaults"
+_OURS = "this project's choice, measured (docs/policy.md)"
 
 PRESETS: dict[str, dict[str, Sourced]] = {
     "terrestrial": {
@@ -86,6 +91,26 @@ PRESETS: dict[str, dict[str, Sourced]] = {
         "terminal_on_timeout": Sourced(
             True, f"{_AUTHORS_A}; the paper's Eq. 1 gives the 500-step timeout r_collide"
         ),
+    },
+    "vector": {
+        "hidden_sizes": Sourced((256, 256), _FUJIMOTO),
+        "actor_lr": Sourced(3e-4, _FUJIMOTO),
+        "critic_lr": Sourced(3e-4, _FUJIMOTO),
+        "tau": Sourced(0.005, _FUJIMOTO),
+        "gamma": Sourced(0.99, _FUJIMOTO),
+        "batch_size": Sourced(256, _FUJIMOTO),
+        "buffer_size": Sourced(1_000_000, _FUJIMOTO),
+        "exploration_noise": Sourced("gaussian", _FUJIMOTO),
+        "exploration_sigma": Sourced(0.2, f"{_OURS}: twice Fujimoto's, for a sparse reward"),
+        "policy_noise": Sourced(0.2, _FUJIMOTO),
+        "noise_clip": Sourced(0.5, _FUJIMOTO),
+        "start_steps": Sourced(20_000, f"{_OURS}: about 1,250 steps of 16 envs"),
+        "learning_starts": Sourced(20_000, "the paper's Algorithm 1: learning after start_steps"),
+        "gradient_steps": Sourced(
+            2, f"{_OURS}: 2 learning steps per step of 16 envs (one per 8 transitions)"
+        ),
+        "loss": Sourced("mse", _FUJIMOTO),
+        "terminal_on_timeout": Sourced(True, "the paper's Eq. 1 and 2: a timeout is r_collide"),
     },
     "fujimoto": {
         "hidden_sizes": Sourced((256, 256), _FUJIMOTO),

@@ -1026,6 +1026,7 @@ class TD3:
         next_obs: ArrayLike,
         terminated: ArrayLike,
         truncated: ArrayLike,
+        store: ArrayLike | None = None,
     ) -> None:
         """Store transitions ``(s, a, r, s', d)``, one or a batch (one row per environment).
 
@@ -1033,25 +1034,29 @@ class TD3:
         be the observation the step reached, also for a finished episode (a vector env's
         final observation, not the reset one). ``d`` is ``terminated``, or ``terminated or
         truncated`` with ``terminal_on_timeout``. An episode end also resets that
-        environment's exploration noise.
+        environment's exploration noise. ``store`` (one bool per row) leaves out rows
+        that are no transitions — a vector env's autoreset steps; they count as no env
+        step.
         """
         term = np.asarray(terminated, dtype=bool).reshape(-1)
         trunc = np.asarray(truncated, dtype=bool).reshape(-1)
+        keep = np.ones_like(term) if store is None else np.asarray(store, bool).reshape(-1)
         done = (term | trunc) if self.config.terminal_on_timeout else term
         env_action = torch.as_tensor(
-            np.asarray(action, dtype=np.float32).reshape(-1, self.action_dim), device=self.device
+            np.asarray(action, dtype=np.float32).reshape(-1, self.action_dim)[keep],
+            device=self.device,
         )
         with torch.no_grad():
             normalised = self.actor.from_env(env_action).cpu().numpy()
         self.replay.add(
-            np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim),
+            np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)[keep],
             normalised,
-            np.asarray(reward, dtype=np.float32).reshape(-1),
-            np.asarray(next_obs, dtype=np.float32).reshape(-1, self.obs_dim),
-            done,
+            np.asarray(reward, dtype=np.float32).reshape(-1)[keep],
+            np.asarray(next_obs, dtype=np.float32).reshape(-1, self.obs_dim)[keep],
+            done[keep],
         )
         self.noise.reset(term | trunc)
-        self.env_steps += term.shape[0]
+        self.env_steps += int(keep.sum())
 
     # --- Learning -----------------------------------------------------------------------
 

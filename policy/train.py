@@ -39,6 +39,7 @@ import numpy as np
 import torch
 
 from policy.envs import AerialNavEnv, Fidelity, TerrestrialNavEnv
+from policy.fast_env import FastNavVectorEnv
 from policy.policy_file import TrainingRecord, atomic_save, git_commit, save_policy
 from policy.presets import preset
 from policy.tasks import TASKS, Outcome, Robot
@@ -79,6 +80,9 @@ class TrainSettings:
         overrides: further :class:`TD3Config` fields.
         checkpoint_every: episodes between checkpoints.
         threads: torch threads (``None``: torch's default).
+        envs: environments per run (fast fidelity); with more than one, the learning
+            steps per step (``gradient_steps``) are per step of all of them together.
+            1 is the paper's protocol.
     """
 
     robot: Robot
@@ -92,6 +96,7 @@ class TrainSettings:
     overrides: dict[str, Any] = field(default_factory=dict)
     checkpoint_every: int = 25
     threads: int | None = None
+    envs: int = 1
 
     def __post_init__(self) -> None:
         if self.robot not in TASKS:
@@ -100,8 +105,10 @@ class TrainSettings:
             raise ValueError("give exactly one budget: episodes or steps")
         if (self.episodes or self.steps or 0) < 1:
             raise ValueError("the budget must be at least 1")
-        if self.eta < 1 or self.checkpoint_every < 1:
-            raise ValueError("eta and checkpoint_every must be at least 1")
+        if self.eta < 1 or self.checkpoint_every < 1 or self.envs < 1:
+            raise ValueError("eta, checkpoint_every and envs must be at least 1")
+        if self.envs > 1 and self.fidelity != "fast":
+            raise ValueError("several envs per run need fidelity 'fast'")
 
     def td3_config(self) -> TD3Config:
         return preset(self.preset or self.robot, self.eta, seed=self.seed, **self.overrides)
@@ -165,6 +172,111 @@ class _Run:
         self.wall_s = state["wall_s"]
 
 
+@dataclass(frozen=True)
+class _Episode:
+    """An episode that ended: its return, outcome, steps and sim time [s]."""
+
+    reward: float
+    outcome: Outcome
+    steps: int
+    time_s: float
+
+
+class _SingleEnvLoop:
+    """The paper's protocol: one env (either fidelity), reset when its episode ends."""
+
+    def __init__(self, settings: TrainSettings, world: World) -> None:
+        self.env = make_env(settings.robot, world, settings.fidelity)
+        self.observation_space = self.env.observation_space
+        self.action_space = self.env.action_space
+        self.obs: Any = None
+        self.reward, self.steps = 0.0, 0
+
+    def start(self, seed: int | None) -> None:
+        self.obs, _ = self.env.reset(seed=seed)
+        self.reward, self.steps = 0.0, 0
+
+    def step(self, agent: TD3) -> list[_Episode]:
+        """One env step of Algorithm 1 (act, step, store); the episodes it ended."""
+        action = agent.act(self.obs, explore=True)
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        agent.observe(self.obs, action, reward, next_obs, terminated, truncated)
+        self.reward += reward
+        self.steps += 1
+        self.obs = next_obs
+        if not (terminated or truncated):
+            return []
+        return [_Episode(self.reward, Outcome(info["outcome"]), self.steps, info["time_s"])]
+
+    def next_episode(self) -> None:
+        self.start(None)
+
+    def snapshot(self) -> dict[str, Any]:
+        """Between episodes only (the full level cannot snapshot a vehicle in flight)."""
+        return {"env": self.env.snapshot()}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.env.restore(state["env"])
+
+
+class _VectorEnvLoop:
+    """``envs`` fast envs stepped together (Gymnasium next-step autoreset); the autoreset
+    steps store no transition."""
+
+    def __init__(self, settings: TrainSettings, world: World) -> None:
+        if settings.fidelity != "fast":
+            raise ValueError("several envs per run need fidelity 'fast'")
+        self.env = FastNavVectorEnv(settings.robot, settings.envs, world)
+        self.observation_space = self.env.single_observation_space
+        self.action_space = self.env.single_action_space
+        n = settings.envs
+        self.obs: Any = None
+        self.reward = np.zeros(n)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.resetting = np.zeros(n, dtype=bool)
+        self.period_s = TASKS[settings.robot].control_period_s
+
+    def start(self, seed: int | None) -> None:
+        self.obs, _ = self.env.reset(seed=seed)
+
+    def step(self, agent: TD3) -> list[_Episode]:
+        actions = agent.act(self.obs, explore=True)
+        next_obs, reward, terminated, truncated, info = self.env.step(actions)
+        store = ~self.resetting
+        agent.observe(self.obs, actions, reward, next_obs, terminated, truncated, store=store)
+        self.reward[store] += reward[store]
+        self.steps[store] += 1
+        ended = (terminated | truncated) & store
+        episodes = [
+            _Episode(float(self.reward[i]), Outcome(int(info["outcome"][i])),
+                     int(self.steps[i]), float(self.steps[i]) * self.period_s)
+            for i in np.flatnonzero(ended)
+        ]  # fmt: skip
+        self.reward[ended], self.steps[ended] = 0.0, 0
+        self.resetting = terminated | truncated
+        self.obs = next_obs
+        return episodes
+
+    def next_episode(self) -> None:
+        """Nothing to do: the vector env resets ended envs on its next step."""
+
+    def snapshot(self) -> dict[str, Any]:
+        """At any step."""
+        return {
+            "env": self.env.snapshot(),
+            "obs": self.obs.copy(),
+            "reward": self.reward.copy(),
+            "steps": self.steps.copy(),
+            "resetting": self.resetting.copy(),
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.env.restore(state["env"])
+        self.obs = state["obs"].copy()
+        self.reward[...], self.steps[...] = state["reward"], state["steps"]
+        self.resetting[...] = state["resetting"]
+
+
 class _Member:
     """One run of a (possibly one-member) group: its env, agent, files and episode."""
 
@@ -177,8 +289,12 @@ class _Member:
         self.spec = TASKS[settings.robot]
         self.config = config = settings.td3_config()
         world = load_world(settings.world_name())
-        self.env = make_env(settings.robot, world, settings.fidelity)
-        self.agent = TD3(self.env.observation_space, self.env.action_space, config)
+        self.loop: _SingleEnvLoop | _VectorEnvLoop = (
+            _SingleEnvLoop(settings, world)
+            if settings.envs == 1
+            else _VectorEnvLoop(settings, world)
+        )
+        self.agent = TD3(self.loop.observation_space, self.loop.action_space, config)
         self.run = _Run()
         settings_path = out_dir / "settings.json"
         checkpoint_path = out_dir / "checkpoint.pt"
@@ -187,7 +303,6 @@ class _Member:
             # Our own file, with numpy generator states in it: not a weights-only load.
             state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
             self.agent.load_state_dict(state["agent"])
-            self.env.restore(state["env"])
             self.run.load_state_dict(state["run"])
             _truncate_csv(out_dir / "episodes.csv", self.run.episodes)
         elif settings_path.exists() and not resume:
@@ -205,43 +320,47 @@ class _Member:
         self.done = _budget_spent(settings, self.run.episodes, self.agent.env_steps)
         self.updates_at_start = self.agent.learning_steps
         self.wall_at_start = self.run.wall_s
-        first_seed = settings.seed if self.run.episodes == 0 else None
-        self.obs, _ = self.env.reset(seed=first_seed)
-        self.episode_reward, self.episode_steps = 0.0, 0
         self.metrics: dict[str, float] = {}
-        self.ended: dict[str, Any] | None = None
+        self.ended: list[_Episode] = []
+        if self.run.episodes == 0:
+            self.loop.start(settings.seed)
+        else:
+            self.loop.restore(state["loop"])
+            self.loop.next_episode()
 
     def act_and_step(self) -> None:
         """One environment step of Algorithm 1 (the learning step is the group's)."""
-        agent, env = self.agent, self.env
-        action = agent.act(self.obs, explore=True)
-        next_obs, reward, terminated, truncated, info = env.step(action)
-        agent.observe(self.obs, action, reward, next_obs, terminated, truncated)
-        self.episode_reward += reward
-        self.episode_steps += 1
-        self.obs = next_obs
-        self.ended = info if (terminated or truncated) else None
+        self.ended = self.loop.step(self.agent)
 
     def after_learning(self, started: float) -> bool:
-        """Book an episode that ended on this step and reset the env; True when the
-        run's budget has just been spent."""
-        info = self.ended
-        if info is None:
-            return False
+        """Book the episodes that ended on this step; True when the run's budget has just
+        been spent."""
+        # Every episode that ended on this step is booked, also past the budget (with
+        # several envs a few may end at once): a resume then misses none of them.
+        checkpoint_due = False
+        for episode in self.ended:
+            checkpoint_due |= self._book(episode, started)
+        if checkpoint_due:
+            self.checkpoint()  # before the next reset: a resume starts with that reset
+        if self.ended and not self.done:
+            self.loop.next_episode()
+        return self.done
+
+    def _book(self, episode: _Episode, started: float) -> bool:
+        """Record one episode; True when a checkpoint is due."""
         run, agent = self.run, self.agent
-        outcome = Outcome(info["outcome"])
         run.episodes += 1
-        run.rewards.append(self.episode_reward)
-        run.successes.append(outcome is Outcome.SUCCESS)
+        run.rewards.append(episode.reward)
+        run.successes.append(episode.outcome is Outcome.SUCCESS)
         run.wall_s = self.wall_at_start + time.perf_counter() - started
         moving_reward, moving_success = run.moving()
         self.rows.writerow(
             {
                 "episode": run.episodes,
-                "reward": self.episode_reward,
-                "outcome": outcome.name.lower(),
-                "steps": self.episode_steps,
-                "sim_time_s": f"{float(info['time_s']):.3f}",
+                "reward": episode.reward,
+                "outcome": episode.outcome.name.lower(),
+                "steps": episode.steps,
+                "sim_time_s": f"{episode.time_s:.3f}",
                 "env_steps": agent.env_steps,
                 "learning_steps": agent.learning_steps,
                 "moving_reward": f"{moving_reward:.4f}",
@@ -250,29 +369,24 @@ class _Member:
             }
         )
         self.csv_file.flush()
-        _log_scalars(self.writer, run.episodes, self.episode_reward, self.episode_steps,
+        _log_scalars(self.writer, run.episodes, episode.reward, episode.steps,
                      moving_reward, moving_success, self.updates_per_s(started),
                      self.metrics)  # fmt: skip
         if len(run.rewards) == MOVING_WINDOW and moving_reward > run.best_moving_reward:
             run.best_moving_reward = moving_reward
             self.save_actor("best")
         self.done = _budget_spent(self.settings, run.episodes, agent.env_steps)
-        if self.done or run.episodes % self.settings.checkpoint_every == 0:
-            self.checkpoint()  # before the reset: a resume starts with that reset
-        if not self.done:
-            self.obs, _ = self.env.reset()
-            self.episode_reward, self.episode_steps = 0.0, 0
-        return self.done
+        return self.done or run.episodes % self.settings.checkpoint_every == 0
 
     def updates_per_s(self, started: float) -> float:
         elapsed = max(time.perf_counter() - started, 1e-9)
         return (self.agent.learning_steps - self.updates_at_start) / elapsed
 
     def checkpoint(self) -> None:
-        """At an episode boundary: the next reset continues the env's streams."""
+        """At an episode boundary of the run (of one of its envs, with several)."""
         state = {
             "agent": self.agent.state_dict(),
-            "env": self.env.snapshot(),
+            "loop": self.loop.snapshot(),
             "run": self.run.state_dict(),
         }
         atomic_save(state, self.out_dir / "checkpoint.pt")

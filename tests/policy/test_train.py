@@ -251,3 +251,22 @@ def test_group_runs_equal_solo_runs(tmp_path: Path) -> None:
     train_group(group, split, resume=True, progress=False)
     for directory, resumed in zip(dirs, split, strict=True):
         assert _rows(directory / "episodes.csv") == _rows(resumed / "episodes.csv")
+
+
+def test_vector_env_runs_resume_exactly(tmp_path: Path) -> None:
+    """With several envs per run, checkpoints fall mid-episode for the other envs: the
+    snapshot carries them, and a resumed run is the uninterrupted one."""
+    settings = dataclasses.replace(_tiny(12), envs=4, checkpoint_every=3)
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    result = train(settings, straight, progress=False)
+    assert 12 <= result.episodes < 12 + 4  # those ending on the last step all count
+    rows = _rows(straight / "episodes.csv")
+    assert int(rows[-1]["env_steps"]) == result.env_steps
+    train(dataclasses.replace(settings, episodes=5), split, progress=False)
+    train(settings, split, resume=True, progress=False)
+    assert _rows(split / "episodes.csv") == rows
+    a = load_policy(straight / "final_actor.pt").actor.state_dict()
+    b = load_policy(split / "final_actor.pt").actor.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ValueError, match="fidelity 'fast'"):
+        dataclasses.replace(settings, fidelity="full")

@@ -1,0 +1,255 @@
+"""`navstack reproduce` (policy.study): the study's outputs, resuming, and the Ray backend."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from policy.study import (
+    CONDITIONS,
+    DONE_NAME,
+    HELD_OUT_SEED_BASE,
+    SELECTIONS,
+    StudyConfig,
+    configure_parser,
+    describe,
+    newcombe_interval,
+    plan_runs,
+    run_from_args,
+    run_one,
+    run_study,
+    write_outputs,
+)
+from policy.tasks import Robot
+from policy.train import train
+
+ROBOTS: tuple[Robot, ...] = ("aerial", "terrestrial")
+ETAS = (2, 8)
+SEEDS = 2
+TINY_ARGS = ["--budget", "tiny", "--robots", "aerial,terrestrial", "--etas", "2,8", "--seeds",
+             str(SEEDS), "--jobs", "2", "--no-progress"]  # fmt: skip
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    configure_parser(parser)
+    return parser.parse_args(argv)
+
+
+def _no_nan(text: str) -> Any:
+    def refuse(name: str) -> None:
+        raise AssertionError(f"non-standard JSON constant {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A whole tiny study, through the command-line entry point and the process pool."""
+    out = tmp_path_factory.mktemp("study")
+    args = _parse([*TINY_ARGS, "--out", str(out)])
+    assert args.handler is run_from_args
+    assert run_from_args(args, command="test reproduce") == 0
+    return out
+
+
+def _assert_interval(stats: dict[str, Any]) -> None:
+    low, high = stats["ci95"]
+    values = stats["values"]
+    tol = 1e-9
+    assert low - tol <= stats["mean"] <= high + tol
+    assert min(values) - tol <= low and high <= max(values) + tol
+    assert min(values) - tol <= stats["iqm"] <= max(values) + tol
+    assert stats["n"] == len(values) == SEEDS
+
+
+def test_tiny_study_writes_every_table_and_figure(tiny_study: Path) -> None:
+    out = tiny_study
+    data = _no_nan((out / "study.json").read_text())
+    assert len(data["runs"]) == len(ROBOTS) * len(ETAS) * SEEDS and not data["failed"]
+    assert data["paper"]["aerial"]["known"]["2"]["success_rate"] == 0.8298
+    for robot in ROBOTS:
+        for selection in SELECTIONS:
+            for condition in CONDITIONS:
+                cells = data["cells"][robot][selection][condition]
+                assert sorted(cells, key=int) == [str(e) for e in ETAS]
+                for cell in cells.values():
+                    for metric in ("success_rate", "reward_mean", "reward_std"):
+                        _assert_interval(cell[metric])
+                    assert 0 <= cell["success_rate"]["mean"] <= 1
+                    pooled = cell["pooled"]
+                    assert pooled["episodes"] == SEEDS * data["eval_episodes"]
+                    low, high = pooled["wilson95"]
+                    assert low <= pooled["success_rate"] <= high
+                    assert cell["paper"] is not None
+            for gap in data["gaps"][robot][selection].values():
+                _assert_interval(gap["success_rate"])
+                low, high = gap["pooled_success_rate"]["newcombe95"]
+                assert low <= gap["pooled_success_rate"]["gap"] <= high
+                assert gap["paper"] is not None
+
+    tables = out / "tables"
+    for robot in ROBOTS:
+        for selection in SELECTIONS:
+            for condition in CONDITIONS:
+                with (tables / f"{robot}-{condition}-{selection}.csv").open() as f:
+                    rows = list(csv.DictReader(f))
+                assert [int(r["eta"]) for r in rows] == list(ETAS)
+                assert ("time_mean_s_mean" in rows[0]) == (robot == "aerial")  # as the paper
+                for row in rows:
+                    numbers = {k: float(v) for k, v in row.items()}  # every cell parses
+                    assert all(math.isfinite(v) for v in numbers.values())
+                    for metric in ("success_rate", "reward_mean"):
+                        low, high = numbers[f"{metric}_ci95_low"], numbers[f"{metric}_ci95_high"]
+                        assert low - 1e-9 <= numbers[f"{metric}_mean"] <= high + 1e-9
+            with (tables / f"{robot}-gap-{selection}.csv").open() as f:
+                assert len(list(csv.DictReader(f))) == len(ETAS)
+
+    figures = out / "figures"
+    expected = [f"training-{robot}.png" for robot in ROBOTS] + [
+        f"trajectories-{robot}-eta{eta}-{condition}.png"
+        for robot in ROBOTS
+        for eta in ETAS
+        for condition in CONDITIONS
+    ]
+    for name in expected:
+        assert (figures / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+
+    report = (out / "report.md").read_text()
+    for title in ("Aerial", "Terrestrial"):
+        for condition in CONDITIONS:
+            assert (
+                f"{title} mobile robot metrics for different update delays (η) in {condition}"
+                in report
+            )
+        assert f"{title}: generalisation gap" in report
+    for name in expected:
+        assert f"(figures/{name})" in report
+    assert "test reproduce" in report
+
+    run = out / "runs" / "terrestrial-eta8-seed1"
+    with (run / "episodes.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == 3
+    for selection in SELECTIONS:
+        for condition in CONDITIONS:
+            report_json = _no_nan(
+                (run / "eval" / f"{selection}-{condition}" / "eval.json").read_text()
+            )
+            assert report_json["episodes"] == data["eval_episodes"]
+            assert (
+                report_json["training"]["command"] == "test reproduce [run terrestrial-eta8-seed1]"
+            )
+
+
+def test_a_second_invocation_skips_finished_runs(tiny_study: Path) -> None:
+    out = tiny_study
+    markers = sorted((out / "runs").glob(f"*/{DONE_NAME}"))
+    assert len(markers) == len(ROBOTS) * len(ETAS) * SEEDS
+    before = {p: p.stat().st_mtime_ns for p in markers}
+    config = StudyConfig(robots=ROBOTS, etas=ETAS, seeds=SEEDS, budget="tiny")
+    result = run_study(config, out, jobs=2, progress=False)
+    assert result.ran == [] and not result.failed
+    assert len(result.skipped) == len(markers)
+    assert {p: p.stat().st_mtime_ns for p in markers} == before
+    assert result.wall_s < 30  # no training, no evaluation: only the tables and figures
+    # Another budget in the same directory is refused, not mixed in.
+    assert run_from_args(_parse(["--budget", "quick", "--out", str(out)])) == 2
+
+
+def test_interrupted_runs_resume_or_restart(tmp_path: Path) -> None:
+    config = StudyConfig(robots=("terrestrial",), etas=ETAS, seeds=1, budget="tiny")
+    interrupted, broken = plan_runs(config, tmp_path)
+    # Stopped after one episode (tiny checkpoints every episode): resumed from there.
+    settings = interrupted.settings
+    assert settings.episodes == 3 and settings.checkpoint_every == 1
+    short = dataclasses.replace(settings, episodes=1)
+    train(short, Path(interrupted.run_dir), progress=False)
+    summary = run_one(interrupted)
+    assert summary["resumed"] and summary["train"]["episodes"] == 3
+    with (Path(interrupted.run_dir) / "episodes.csv").open() as f:
+        assert [int(r["episode"]) for r in csv.DictReader(f)] == [1, 2, 3]
+    # Stopped before its first checkpoint: started again.
+    Path(broken.run_dir).mkdir(parents=True)
+    (Path(broken.run_dir) / "episodes.csv").write_text("half a row")
+    summary = run_one(broken)
+    assert not summary["resumed"] and summary["train"]["episodes"] == 3
+    assert run_one(broken) == summary  # finished: returned as it is
+
+
+def test_procedural_worlds_train_on_one_arena_and_test_on_held_out_ones(tmp_path: Path) -> None:
+    config = StudyConfig(
+        robots=("terrestrial",), etas=(2,), seeds=1, budget="tiny", worlds="procedural"
+    )
+    (spec,) = plan_runs(config, tmp_path)
+    assert spec.settings.world == str(tmp_path.resolve() / "worlds/procedural-terrestrial-0.toml")
+    assert [w.world for w in spec.known] == [spec.settings.world]
+    held_out = [Path(w.world).stem for w in spec.unknown]
+    assert held_out == [f"procedural-terrestrial-{HELD_OUT_SEED_BASE + i}" for i in range(4)]
+    assert sum(w.episodes for w in spec.unknown) == config.eval_episodes()
+    summary = run_one(spec)
+    unknown = summary["evals"]["best/unknown"]
+    assert unknown["episodes"] == config.eval_episodes() and "held-out" in unknown["world"]
+    for stem in held_out:
+        assert (Path(spec.run_dir) / "eval" / "best-unknown" / stem / "eval.json").exists()
+    report = write_outputs(config, tmp_path, [summary])
+    assert "held-out procedural worlds" in report.read_text()
+    assert (tmp_path / "figures" / "trajectories-terrestrial-eta2-unknown.png").exists()
+
+
+def test_statistics_helpers() -> None:
+    # Newcombe (1998), Table II, example (a): 56/70 vs 48/80, method 10: 0.0524 to 0.3339.
+    low, high = newcombe_interval(56, 70, 48, 80)
+    assert low == pytest.approx(0.0524, abs=5e-5) and high == pytest.approx(0.3339, abs=5e-5)
+    one = describe([0.5])
+    assert one["mean"] == one["iqm"] == 0.5 and one["ci95"] == [0.5, 0.5] and one["std"] is None
+    many = describe([0.0, 0.1, 0.2, 0.3, 5.0])
+    assert many["iqm"] == pytest.approx(0.2) and many["ci95"][0] <= many["mean"] <= many["ci95"][1]
+
+
+def test_bad_options() -> None:
+    with pytest.raises(SystemExit):
+        _parse(["--etas", "0,2", "--out", "x"])
+    with pytest.raises(SystemExit):
+        _parse(["--robots", "boat", "--out", "x"])
+    assert _parse(["--etas", "16,1,2,4,8", "--out", "x"]).etas == (1, 2, 4, 8, 16)
+    assert run_from_args(_parse(["--address", "auto", "--out", "x"])) == 2
+
+
+@pytest.mark.slow
+def test_ray_backend_runs_a_sweep_on_a_local_head(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """run_study starts a local Ray head on 127.0.0.1 (2 CPUs, no dashboard, no usage
+    reports, workers not niced), runs one task per run through it, and shuts it down."""
+    # What run_study sets before it imports ray (restored after the test): no usage
+    # reports, workers not niced, loopback only.
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    monkeypatch.setenv("RAY_worker_niceness", "0")
+    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    ray = pytest.importorskip("ray")
+    assert not ray.is_initialized()
+    shutdown = ray.shutdown
+    addresses: list[str] = []
+
+    def recording_shutdown() -> None:
+        addresses.extend(node["NodeManagerAddress"] for node in ray.nodes())
+        shutdown()
+
+    monkeypatch.setattr(ray, "shutdown", recording_shutdown)
+    config = StudyConfig(robots=("terrestrial",), etas=ETAS, seeds=1, budget="tiny")
+    result = run_study(config, tmp_path, backend="ray", jobs=2, progress=False)
+    assert not ray.is_initialized()
+    assert addresses == ["127.0.0.1"]  # one node, on loopback
+    assert not result.failed and sorted(result.ran) == [
+        "terrestrial-eta2-seed0",
+        "terrestrial-eta8-seed0",
+    ]
+    data = _no_nan((tmp_path / "study.json").read_text())
+    assert len(data["runs"]) == 2
