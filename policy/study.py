@@ -38,8 +38,11 @@ of a seed on the same arena — and is tested on that arena ("known") and on
 :data:`HELD_OUT_SEED_BASE` on, disjoint from training seeds), the evaluation episodes
 split evenly among them ("unknown").
 
-Backends: ``local``, a process pool (spawn context, one run per worker, one torch thread
-per run) and ``ray``, one Ray task per run (``address="auto"`` joins a running cluster,
+The runs of one robot train together, their learning steps batched in one
+:class:`policy.td3.TD3Batch` (:func:`policy.train.train_group`; each run is still the run
+``navstack train`` makes alone). Backends: ``local``, a process pool (spawn context, one
+robot's group per worker, one torch thread each) and ``ray``, one Ray task per group
+(``address="auto"`` joins a running cluster,
 whose nodes must all see ``DIR`` at the same path; without an address a local Ray
 instance is started and stopped).
 """
@@ -371,34 +374,55 @@ def _evaluate_condition(
     return dataclasses.asdict(report), picture
 
 
-def run_one(spec: RunSpec) -> dict[str, Any]:
-    """Train (or resume) and evaluate one run; returns its summary (``study-run.json``).
+def run_group(specs: Sequence[RunSpec]) -> list[dict[str, Any]]:
+    """Train (or resume) the runs of one robot together and evaluate each; returns their
+    summaries (``study-run.json``), in order.
 
-    A run with ``study-run.json`` is returned as it is. A trained run (``trained.json``)
-    is only evaluated. An interrupted run resumes from its checkpoint, and one interrupted
-    before its first checkpoint starts again from scratch.
+    The runs still to train learn in lockstep with batched learning steps
+    (:func:`policy.train.train_group`): each is the run ``navstack train`` would make
+    alone. A run with ``study-run.json`` is returned as it is; a trained run
+    (``trained.json``) is only evaluated; an interrupted run resumes from its checkpoint,
+    and one interrupted before its first checkpoint starts again from scratch.
     """
     import torch
 
+    from policy.train import train_group
+
+    torch.set_num_threads(1)
+    to_train = [
+        spec
+        for spec in specs
+        if not (Path(spec.run_dir) / DONE_NAME).exists()
+        and not (Path(spec.run_dir) / TRAINED_NAME).exists()
+    ]
+    resumed = {spec.key: (Path(spec.run_dir) / "checkpoint.pt").exists() for spec in to_train}
+    for spec in to_train:
+        if not resumed[spec.key] and Path(spec.run_dir).exists():
+            shutil.rmtree(spec.run_dir)  # nothing to resume from: start it again
+    if to_train:
+        results = train_group(
+            [spec.settings for spec in to_train],
+            [Path(spec.run_dir) for spec in to_train],
+            resume=True,
+            command=[spec.command for spec in to_train],
+            progress=False,
+        )
+        for spec, result in zip(to_train, results, strict=True):
+            _write_json(Path(spec.run_dir) / TRAINED_NAME, dataclasses.asdict(result))
+    return [_evaluate_run(spec, resumed.get(spec.key, False)) for spec in specs]
+
+
+def _evaluate_run(spec: RunSpec, resumed: bool) -> dict[str, Any]:
+    """Evaluate a trained run's best and final actors on the known and unknown worlds."""
     from policy.policy_file import load_policy
-    from policy.train import train
 
     run_dir = Path(spec.run_dir)
     done = run_dir / DONE_NAME
     if done.exists():
         summary: dict[str, Any] = json.loads(done.read_text())
         return summary
-    torch.set_num_threads(1)
     started = time.perf_counter()
-    trained = run_dir / TRAINED_NAME
-    resumed = False
-    if not trained.exists():
-        resumed = (run_dir / "checkpoint.pt").exists()
-        if not resumed and run_dir.exists():
-            shutil.rmtree(run_dir)  # nothing to resume from: start it again
-        result = train(spec.settings, run_dir, resume=resumed, command=spec.command, progress=False)
-        _write_json(trained, dataclasses.asdict(result))
-    train_result = json.loads(trained.read_text())
+    train_result = json.loads((run_dir / TRAINED_NAME).read_text())
     evals: dict[str, Any] = {}
     pictures: dict[str, Any] = {}
     for selection in SELECTIONS:
@@ -434,14 +458,29 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
 OnDone = Callable[[RunSpec, dict[str, Any] | None, BaseException | None], None]
 
 
+def _groups(specs: Sequence[RunSpec]) -> list[list[RunSpec]]:
+    """The runs of each robot, one group per robot (one batched learner each)."""
+    by_robot: dict[str, list[RunSpec]] = {}
+    for spec in specs:
+        by_robot.setdefault(spec.settings.robot, []).append(spec)
+    return sorted(by_robot.values(), key=lambda group: -sum(s.cost for s in group))
+
+
+def _report(
+    group: Sequence[RunSpec], result: Any, exc: BaseException | None, on_done: OnDone
+) -> None:
+    for k, spec in enumerate(group):
+        on_done(spec, None if exc is not None else result[k], exc)
+
+
 def _run_local(specs: Sequence[RunSpec], jobs: int, on_done: OnDone) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-        futures: dict[Future[dict[str, Any]], RunSpec] = {
-            pool.submit(run_one, spec): spec for spec in specs
+        futures: dict[Future[list[dict[str, Any]]], list[RunSpec]] = {
+            pool.submit(run_group, group): group for group in _groups(specs)
         }
         pending = set(futures)
         try:
@@ -449,7 +488,7 @@ def _run_local(specs: Sequence[RunSpec], jobs: int, on_done: OnDone) -> None:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in finished:
                     exc = future.exception()
-                    on_done(futures[future], None if exc else future.result(), exc)
+                    _report(futures[future], None if exc else future.result(), exc, on_done)
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
@@ -483,18 +522,18 @@ def _run_ray(
             )
         started_here = True
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(run_one)
-        refs = {task.remote(spec): spec for spec in specs}
+        task = ray.remote(num_cpus=1, max_retries=0)(run_group)
+        refs = {task.remote(group): group for group in _groups(specs)}
         pending = list(refs)
         while pending:
             finished, pending = ray.wait(pending, num_returns=1)
             for ref in finished:
                 try:
-                    summary = ray.get(ref)
+                    summaries = ray.get(ref)
                 except Exception as exc:
-                    on_done(refs[ref], None, exc)
+                    _report(refs[ref], None, exc, on_done)
                 else:
-                    on_done(refs[ref], summary, None)
+                    _report(refs[ref], summaries, None, on_done)
     finally:
         if started_here:
             ray.shutdown()
@@ -585,7 +624,7 @@ def run_study(
     try:
         if pending:
             if backend == "local":
-                workers = max(1, min(jobs or os.cpu_count() or 1, len(pending)))
+                workers = max(1, min(jobs or os.cpu_count() or 1, len(_groups(pending))))
                 _run_local(pending, workers, on_done)
             elif backend == "ray":
                 _run_ray(pending, jobs, address, on_done)

@@ -457,7 +457,7 @@ def train_group(
     out_dirs: Sequence[Path],
     *,
     resume: bool = False,
-    command: str = "",
+    command: str | Sequence[str] = "",
     progress: bool = True,
 ) -> list[TrainResult]:
     """Train (or resume) several independent runs in lockstep, their learning steps
@@ -465,15 +465,18 @@ def train_group(
     once per loop, so each is the run :func:`train` would make alone, at a fraction of
     the cost per run. The runs may differ only in η, seed, budget and checkpoint period
     (the batch's condition); each writes its own run directory. A run whose budget is
-    spent leaves the group; the others go on.
+    spent leaves the group; the others go on. ``command`` (one, or one per run) is
+    recorded in the policy files.
     """
     if len(settings) != len(out_dirs) or not settings:
         raise ValueError("one output directory per run, and at least one run")
     if settings[0].threads is not None:
         torch.set_num_threads(settings[0].threads)
     commit = git_commit()
+    commands = [command] * len(settings) if isinstance(command, str) else list(command)
     members = [
-        _Member(s, d, resume, command, commit) for s, d in zip(settings, out_dirs, strict=True)
+        _Member(s, d, resume, c, commit)
+        for s, d, c in zip(settings, out_dirs, commands, strict=True)
     ]
     started = time.perf_counter()
     bar = _progress_bar(members) if progress else None

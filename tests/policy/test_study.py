@@ -23,7 +23,7 @@ from policy.study import (
     newcombe_interval,
     plan_runs,
     run_from_args,
-    run_one,
+    run_group,
     run_study,
     write_outputs,
 )
@@ -171,16 +171,16 @@ def test_interrupted_runs_resume_or_restart(tmp_path: Path) -> None:
     assert settings.episodes == 3 and settings.checkpoint_every == 1
     short = dataclasses.replace(settings, episodes=1)
     train(short, Path(interrupted.run_dir), progress=False)
-    summary = run_one(interrupted)
+    summary = run_group([interrupted])[0]
     assert summary["resumed"] and summary["train"]["episodes"] == 3
     with (Path(interrupted.run_dir) / "episodes.csv").open() as f:
         assert [int(r["episode"]) for r in csv.DictReader(f)] == [1, 2, 3]
     # Stopped before its first checkpoint: started again.
     Path(broken.run_dir).mkdir(parents=True)
     (Path(broken.run_dir) / "episodes.csv").write_text("half a row")
-    summary = run_one(broken)
+    summary = run_group([broken])[0]
     assert not summary["resumed"] and summary["train"]["episodes"] == 3
-    assert run_one(broken) == summary  # finished: returned as it is
+    assert run_group([broken])[0] == summary  # finished: returned as it is
 
 
 def test_procedural_worlds_train_on_one_arena_and_test_on_held_out_ones(tmp_path: Path) -> None:
@@ -193,7 +193,7 @@ def test_procedural_worlds_train_on_one_arena_and_test_on_held_out_ones(tmp_path
     held_out = [Path(w.world).stem for w in spec.unknown]
     assert held_out == [f"procedural-terrestrial-{HELD_OUT_SEED_BASE + i}" for i in range(4)]
     assert sum(w.episodes for w in spec.unknown) == config.eval_episodes()
-    summary = run_one(spec)
+    summary = run_group([spec])[0]
     unknown = summary["evals"]["best/unknown"]
     assert unknown["episodes"] == config.eval_episodes() and "held-out" in unknown["world"]
     for stem in held_out:
