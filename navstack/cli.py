@@ -119,9 +119,19 @@ def _eval(args: argparse.Namespace) -> int:
         print(f"navstack eval: {exc}", file=sys.stderr)
         return 2
     world = args.world or policy.spec.default_world
-    report, records = evaluate_policy(
-        policy, world, args.episodes, args.fidelity, args.seed, progress=True
-    )
+    if args.fidelity == "sitl":
+        import tempfile
+
+        from mission.sitl_eval import evaluate_in_sitl
+
+        work = args.out or Path(tempfile.mkdtemp(prefix="navstack-eval-"))
+        report, records = evaluate_in_sitl(
+            policy, world, args.episodes, args.seed, work / "sitl", speedup=args.speedup
+        )
+    else:
+        report, records = evaluate_policy(
+            policy, world, args.episodes, args.fidelity, args.seed, progress=True
+        )
     print(report.summary_line())
     if args.out is not None:
         write_report(report, records, world, args.out)
@@ -276,7 +286,11 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--policy", type=Path, required=True, help="a policy file (.pt)")
     evaluate.add_argument("--world", help="world (default: the task's training world)")
     evaluate.add_argument("--episodes", type=int, default=100)
-    evaluate.add_argument("--fidelity", choices=("fast", "full"), default="fast")
+    evaluate.add_argument(
+        "--fidelity", choices=("fast", "full", "sitl"), default="fast",
+        help="sitl: the offboard controller against navstack sitl over MAVLink",
+    )  # fmt: skip
+    evaluate.add_argument("--speedup", type=float, default=10.0, help="SITL speed-up")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of the episode list")
     evaluate.add_argument("--out", type=Path, help="write JSON, markdown and pictures here")
     evaluate.set_defaults(handler=_eval)

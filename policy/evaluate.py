@@ -46,6 +46,17 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [int(s) for s in rng.integers(0, 2**31, size=episodes)]
 
 
+def episode_layout(
+    world: World, seed: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Start [m], goal [m] and initial heading [rad] of the episode an env of either level
+    begins after ``reset(seed=seed)`` (the first draws of its episode stream), for a
+    level that has no env of its own: the SITL."""
+    rng = rng_stream(seed, "policy.episodes")
+    start, goal = world.sample_start_goal(rng)
+    return start, goal, float(rng.uniform(-math.pi, math.pi))
+
+
 @dataclass(frozen=True)
 class EpisodeRecord:
     """One evaluation episode: its seed, how it ended, and the path flown.

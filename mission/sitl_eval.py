@@ -1,0 +1,98 @@
+"""Evaluation at SITL fidelity: the fixed episodes of ``navstack eval`` flown by the
+offboard controller over MAVLink against one ``navstack sitl`` process.
+
+Episode i has the start, goal and initial heading an env would begin after
+``reset(seed=seeds[i])`` (:func:`policy.evaluate.episode_layout`); between episodes the
+vehicle is put back with navstack's episode-reset command (MAV_CMD_USER_1, see
+:mod:`autopilot.mavlink.commands`) rather than restarting the process. Each episode: the
+copter arms, takes off to the start altitude and enters OFFBOARD (the rover arms and
+enters OFFBOARD), then the policy flies to the goal within the task's step limit. The
+referee is what the controller sees — the EKF's estimate for arrival, the LIDAR for
+collision — as on a real vehicle; the episode's time is vehicle time. The report has the
+same fields as the other levels' (:class:`policy.evaluate.EvalReport`); rewards follow
+the task's rule (arrival reward, or the failure penalty).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mission.link import VehicleLink, mavlink
+from mission.offboard import FlightReport, FlySettings, OffboardController
+from mission.sitl_process import running_sitl
+from policy.evaluate import EpisodeRecord, EvalReport, episode_layout, episode_seeds, summarise
+from policy.policy_file import Policy
+from policy.tasks import Outcome
+from sitl.world import load_world
+
+NAVSTACK_CMD_EPISODE_RESET = mavlink.MAV_CMD_USER_1
+OUTCOMES = {
+    "reached": Outcome.SUCCESS,
+    "collision": Outcome.COLLISION,
+    "timeout": Outcome.TIMEOUT,
+    "failsafe": Outcome.FAILSAFE,
+}
+MAX_SEED = 2**24
+"""The reset command's seed travels in a float32 (exact up to 2^24)."""
+
+
+def evaluate_in_sitl(
+    policy: Policy,
+    world: str,
+    episodes: int,
+    seed: int,
+    work_dir: Path,
+    speedup: float = 10.0,
+    say: Any = print,
+) -> tuple[EvalReport, list[EpisodeRecord]]:
+    """Fly the fixed episodes in one SITL (module docstring)."""
+    spec = policy.spec
+    arena = load_world(world)
+    vehicle = "copter" if spec.altitude_limits_m is not None else "rover"
+    seeds = episode_seeds(seed, episodes)
+    records: list[EpisodeRecord] = []
+    with running_sitl(work_dir, vehicle, world, speedup=f"{speedup:g}") as sitl:
+        link = VehicleLink(sitl.offboard_url)
+        try:
+            link.wait_heartbeat(30.0)
+            for i, episode_seed in enumerate(seeds, start=1):
+                start, goal, yaw = episode_layout(arena, episode_seed)
+                _reset(link, start, yaw, episode_seed % MAX_SEED)
+                settings = FlySettings(takeoff_alt_m=max(-float(start[2]), 0.3))
+                controller = OffboardController(link, policy, settings, say=lambda _: None)
+                report = FlightReport()
+                result = controller.fly_episode(goal, report)
+                outcome = OUTCOMES[result.outcome]
+                reward = spec.success_reward if outcome is Outcome.SUCCESS else spec.failure_reward
+                path = report.trajectory_ned or [tuple(start.tolist())]
+                records.append(
+                    EpisodeRecord(
+                        seed=episode_seed,
+                        outcome=outcome,
+                        reward=reward,
+                        steps=round(result.time_s / spec.control_period_s),
+                        time_s=result.time_s,
+                        goal_ned=np.asarray(goal, dtype=np.float64),
+                        path_ned=np.array(path, dtype=np.float64),
+                    )
+                )
+                say(f"episode {i}/{episodes}: {result.outcome} in {result.time_s:.1f} s")
+        finally:
+            link.close()
+    return summarise(policy, world, "sitl", seed, records), records
+
+
+def _reset(link: VehicleLink, start: np.ndarray, yaw: float, seed: int) -> None:
+    """Put the vehicle at the episode's start, disarmed, and wait until it is ready."""
+    ack = link.command(
+        NAVSTACK_CMD_EPISODE_RESET, (float(start[0]), float(start[1]), 0.0, yaw, float(seed))
+    )
+    if not ack.accepted:
+        raise RuntimeError(f"episode reset refused ({ack.result_name}): {link.texts[-1:]}")
+    # What was heard before the reset describes the old episode.
+    for stale in ("SYS_STATUS", "HEARTBEAT", "OBSTACLE_DISTANCE", "LOCAL_POSITION_NED"):
+        link.last.pop(stale, None)
+    link.wait(lambda: "HEARTBEAT" in link.last and not link.armed, 10.0, "the reset vehicle")
