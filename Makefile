@@ -17,7 +17,7 @@ $(BIN)/navstack: pyproject.toml
 	touch $@
 
 demo: $(BIN)/navstack
-	$(BIN)/navstack simcheck
+	$(BIN)/navstack demo
 
 test: $(BIN)/navstack
 	$(BIN)/ruff check .

@@ -91,8 +91,9 @@ class GoalResult:
     path_m: float
     min_lidar_m: float
 
-    def line(self, index: int, total: int) -> str:
-        where = ", ".join(f"{v:.2f}" for v in self.goal_ned)
+    def line(self, index: int, total: int, aerial: bool = True) -> str:
+        north, east, down = (float(v) for v in self.goal_ned)
+        where = f"N {north:.2f}, E {east:.2f}" + (f", alt {-down:.2f}" if aerial else "")
         return (
             f"goal {index}/{total} ({where}): {self.outcome} in {self.time_s:.1f} s, "
             f"path {self.path_m:.2f} m, min LIDAR {self.min_lidar_m:.2f} m"
@@ -226,7 +227,7 @@ class OffboardController:
             for index, goal in enumerate(goals, start=1):
                 result = self._fly_to(np.asarray(goal, dtype=np.float64), report)
                 report.goals.append(result)
-                self.say(result.line(index, len(goals)))
+                self.say(result.line(index, len(goals), self.aerial))
                 if result.outcome == "collision":
                     raise FlightAbortError(EXIT_GOALS_MISSED, "stopped: too close to an obstacle")
             if report.reached < len(goals):

@@ -1,0 +1,63 @@
+"""The offboard controller against a real `navstack sitl` process on loopback, with the
+bundled policies: goals reached, no collision; and the SITL evaluation level."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mission.link import VehicleLink
+from mission.offboard import EXIT_OK, FlySettings, OffboardController
+from mission.scenarios import bundled_policy, bundled_scenarios, load_scenario, run_scenario
+from mission.sitl_eval import evaluate_in_sitl
+from policy.evaluate import episode_seeds
+from policy.policy_file import load_policy
+
+pytestmark = [pytest.mark.sitl, pytest.mark.slow]
+
+
+@pytest.mark.parametrize("name", ["rover-train", "demo-copter"])
+def test_bundled_scenarios_pass(tmp_path: Path, name: str) -> None:
+    path = next(p for p in bundled_scenarios() if p.stem == name)
+    scenario = load_scenario(path)
+    result = run_scenario(scenario, tmp_path, say=lambda _: None)
+    assert result.passed, result.line()
+    assert result.report.exit_code == EXIT_OK
+    assert result.min_clearance_m >= scenario.criteria.min_clearance_m
+    last = result.report.trajectory_ned[-1]
+    goal = scenario.goals[-1]
+    spec = load_policy(scenario.policy).spec
+    # The estimate ended inside the arrival radius of the last goal.
+    reach = np.asarray(last) - goal
+    distance = np.linalg.norm(reach if spec.altitude_limits_m else reach[:2])
+    assert distance < spec.goal_radius_m + 0.1
+
+
+def test_refused_arming_is_reported(tmp_path: Path) -> None:
+    """A vehicle that will not arm (here: a rover policy asked to fly a copter is refused
+    before arming; a real refusal is the same exit path) ends with a clear reason."""
+    from mission.sitl_process import running_sitl
+
+    policy = load_policy(bundled_policy("terrestrial"))
+    with running_sitl(tmp_path, "copter", "aerial-train", speedup="4") as sitl:
+        link = VehicleLink(sitl.offboard_url)
+        try:
+            report = OffboardController(link, policy, FlySettings(), say=lambda _: None).fly(
+                [np.zeros(3)]
+            )
+        finally:
+            link.close()
+    assert report.exit_code != EXIT_OK
+    assert "cannot fly MAV_TYPE" in report.reason
+
+
+def test_sitl_evaluation_is_the_fixed_episodes(tmp_path: Path) -> None:
+    policy = load_policy(bundled_policy("terrestrial"))
+    report, records = evaluate_in_sitl(
+        policy, "terrestrial-train", episodes=3, seed=0, work_dir=tmp_path, say=lambda _: None
+    )
+    assert report.episodes == 3 and report.fidelity == "sitl"
+    assert [r.seed for r in records] == episode_seeds(0, 3)
+    assert all(len(r.path_ned) >= 1 for r in records)
