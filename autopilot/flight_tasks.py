@@ -32,6 +32,11 @@ class NavigatorParams:
     takeoff_speed_mps: float = param(
         1.5, unit="m/s", min=0.3, max=5.0, doc="Takeoff climb rate.", name="MPC_TKO_SPEED"
     )
+    climb_acceleration_mps2: float = param(
+        4.0, unit="m/s^2", min=0.5, max=15.0,
+        doc="Largest upward acceleration of automatic flight: the rate at which a takeoff's "
+        "climb-rate setpoint rises to MPC_TKO_SPEED.", name="MPC_ACC_UP_MAX",
+    )  # fmt: skip
     land_speed_mps: float = param(
         0.7, unit="m/s", min=0.2, max=3.0, doc="Final descent rate.", name="MPC_LAND_SPEED"
     )
@@ -110,30 +115,57 @@ class Hold:
 
 
 class Takeoff:
-    """Climb straight up to ``altitude_m`` above ``home_z`` at the takeoff speed."""
+    """Climb straight up to ``altitude_m`` above ``home_z`` at the takeoff speed.
+
+    As PX4's takeoff, the climb rate is limited to MPC_TKO_SPEED: the vertical setpoint is a
+    climb rate, raised from zero at MPC_ACC_UP_MAX to MPC_TKO_SPEED and lowered near the
+    target to :attr:`APPROACH_GAIN` × the height still to climb (the vertical position
+    loop's MPC_Z_P default), so that the vehicle closes on the altitude exponentially and
+    stops there; the horizontal position is held. The task is done within NAV_MC_ALT_RAD
+    of the altitude, where the hold that follows asks for about the climb rate the task
+    was asking for. (Position and feed-forward together, as before, climbed at the sum of
+    the two, about twice MPC_TKO_SPEED, and overshot.)
+    """
+
+    APPROACH_GAIN = 2.0
+    BRAKE_DECEL_MPS2 = 1.0
 
     def __init__(self, params: NavigatorParams, home_z: float, altitude_m: float) -> None:
         self._params = params
         self._target_z = home_z - altitude_m
         self._anchor: Vector3 | None = None
+        self._rate = 0.0  # climb-rate setpoint [m/s], upwards positive
+        self._last_us = 0
         self._yaw = math.nan
         self._done = False
 
     def update(self, nav: NavState) -> TrajectorySetpoint:
+        p = self._params
         if self._anchor is None:
             self._anchor, self._yaw = nav.position_ned[:2].copy(), nav.yaw
-        if abs(nav.position_ned[2] - self._target_z) <= self._params.altitude_acceptance_m:
+            self._last_us = nav.time_us
+        dt = max(0.0, (nav.time_us - self._last_us) * 1e-6)
+        self._last_us = nav.time_us
+        remaining = float(nav.position_ned[2]) - self._target_z  # height still to climb
+        if abs(remaining) <= p.altitude_acceptance_m:
             self._done = True
-        # Climbing at a set rate while the height is far; the position loop takes over
-        # near the target so the climb ends without overshoot.
-        climb = -self._params.takeoff_speed_mps
-        remaining = self._target_z - nav.position_ned[2]
-        feed_forward = climb if remaining < -1.0 else math.nan
+        ramp = self._rate + p.climb_acceleration_mps2 * dt
+        self._rate = max(
+            -p.land_speed_mps, min(p.takeoff_speed_mps, ramp, self._approach_rate(remaining))
+        )
         return TrajectorySetpoint(
-            position_ned=(self._anchor[0], self._anchor[1], self._target_z),
-            velocity=(math.nan, math.nan, feed_forward),
+            position_ned=(self._anchor[0], self._anchor[1], math.nan),
+            velocity=(math.nan, math.nan, -self._rate),
             yaw_rad=self._yaw,
         )
+
+    def _approach_rate(self, remaining: float) -> float:
+        """The climb rate [m/s] that stops the climb at the target from ``remaining`` [m]
+        below it: braking at BRAKE_DECEL, the last part exponentially (APPROACH_GAIN)."""
+        k, a = self.APPROACH_GAIN, self.BRAKE_DECEL_MPS2
+        if remaining <= 2.0 * a / (k * k):
+            return k * remaining
+        return math.sqrt(2.0 * a * remaining)
 
     @property
     def done(self) -> bool:

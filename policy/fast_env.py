@@ -86,11 +86,14 @@ class VehicleModel:
             raise ValueError("VehicleModel.delay_s must be finite and not negative")
 
 
-AERIAL_MODEL = VehicleModel(tau_speed_s=0.63, tau_climb_s=0.08, tau_yaw_rate_s=0.07, delay_s=0.076)
+AERIAL_MODEL = VehicleModel(tau_speed_s=0.40, tau_climb_s=0.15, tau_yaw_rate_s=0.07, delay_s=0.074)
 """The copter's response, fitted by ``python -m policy.identify`` (seed 1, rounded). Step
-residuals (RMS / step): speed 5.7 %, yaw rate 3.4 %; a first-order lag alone: 6.8 % and
-5.8 %. The climb residual (48 % either way) is the full stack's vertical drift (its
-vertical velocity estimate is biased by up to ~0.1 m/s), not a dynamic a lag could fit."""
+residuals (RMS / step): speed 15.7 %, climb 9.4 %, yaw rate 2.9 %; a first-order lag alone:
+16.9 %, 10.6 % and 5.4 %. Most of the speed and climb residual is a steady excess of
+0.02-0.04 m/s: flown on its EKF, the copter's velocity estimate trails its true velocity by
+that much for seconds after a speed change, so it settles a little above the command, which
+no lag fits. (Before the simulated GPS and accelerometer bias were made realistic the climb
+could not be fitted at all, 48 % residual, and the speed fit was τ 0.63 s.)"""
 
 TERRESTRIAL_MODEL = VehicleModel(
     tau_speed_s=0.024, tau_climb_s=0.024, tau_yaw_rate_s=0.024, delay_s=0.02, max_accel_mps2=0.5

@@ -20,10 +20,20 @@ Noise models and where their defaults come from:
 * IMU: white noise given as a continuous noise density (discrete σ = density·√rate) and a
   bias random walk given as a density (increment σ = density·√dt), both after PX4's Gazebo
   IMU plugin (``PX4-SITL_gazebo-classic/include/gazebo_imu_plugin.h``: ADIS16448 data-sheet
-  figures doubled); an optional turn-on bias drawn once.
-* GPS: white position and velocity noise with PX4 EKF2's default observation σ
-  (``EKF2_GPS_P_NOISE`` 0.5 m, ``EKF2_GPS_V_NOISE`` 0.3 m/s; vertical 1.5 × horizontal, the
-  VDOP/HDOP ratio EKF2 assumes), 110 ms latency (``EKF2_GPS_DELAY``).
+  figures doubled), the accelerometer bias walk from the data sheet's bias stability (see
+  :class:`ImuParams`); an optional turn-on bias drawn once.
+* GPS: a receiver's error as it behaves over seconds: a slowly wandering position error
+  (first-order Gauss-Markov from zero at power-on, σ 0.25 m north and east, 0.375 m down,
+  correlation time 300 s: the ionosphere, orbit and multipath errors a receiver cannot
+  average out) plus a
+  few centimetres of white noise, and white Doppler-velocity noise of 0.05 m/s per axis, as
+  u-blox M8/M9-class receivers deliver; PX4's Gazebo GPS plugin has the same structure
+  (white noise plus a Gauss-Markov bias). The receiver reports its total position σ as
+  eph/epv and its velocity σ as speed accuracy; EKF2 floors them at its defaults
+  (``EKF2_GPS_P_NOISE`` 0.5 m, ``EKF2_GPS_V_NOISE`` 0.3 m/s). :data:`WHITE_GPS` is the
+  white-noise model at EKF2's default σ (0.5 m / 0.75 m / 0.3 m/s, every solution
+  independent), which a filter's consistency can be checked against. 110 ms latency
+  (``EKF2_GPS_DELAY``).
 * Barometer: ISA troposphere, white altitude noise ≈ the 1 Pa RMS of PX4's Gazebo barometer
   plugin, plus a slow bias random walk.
 * Magnetometer: the World Magnetic Model field at PX4's SITL home (Zürich), white noise with
@@ -150,15 +160,32 @@ def _check_sensor_params(params: object, rate_hz: float) -> None:
 
 # --- IMU --------------------------------------------------------------------------------
 
+ACCEL_BIAS_STABILITY_MPS2 = 0.25e-3 * STANDARD_GRAVITY_MPS2
+"""The ADIS16448's accelerometer in-run bias stability, 0.25 mg (data sheet) [m/s²]."""
+ACCEL_BIAS_CORRELATION_S = 300.0
+"""Correlation time of the accelerometer bias in PX4's Gazebo IMU plugin [s]."""
+ACCEL_BIAS_RANDOM_WALK = 2.0 * ACCEL_BIAS_STABILITY_MPS2 * math.sqrt(2.0 / ACCEL_BIAS_CORRELATION_S)
+"""Accelerometer bias random-walk density [m/s³/√Hz]: a Gauss-Markov bias of twice the
+data sheet's stability over the plugin's correlation time (4.0e-4)."""
+
 
 @dataclass(frozen=True)
 class ImuParams:
     """Accelerometer and gyroscope noise; defaults from PX4's Gazebo IMU plugin.
 
-    The plugin's defaults are ADIS16448 data-sheet figures doubled. The plugin models the
-    biases as Gauss-Markov processes (correlation times 1000 s gyro, 300 s accel); here they
-    are pure random walks, which match it over the first minute or two and keep growing
-    after that: after 10 min the accelerometer bias has σ ≈ 0.15 m/s² per axis.
+    The plugin's defaults are ADIS16448 data-sheet figures doubled, except its accelerometer
+    bias random walk (0.006 m/s³/√Hz), which is not a data-sheet figure: as a Gauss-Markov
+    process over the plugin's 300 s correlation time it gives a bias σ of 0.073 m/s² (7 mg),
+    thirty times the data sheet's in-run bias stability (0.25 mg), and it walks 0.6 mg a
+    √second, twenty times the accelerometer bias noise PX4's EKF2 assumes
+    (EKF2_ACC_B_NOISE). Flown on the EKF, that made the copter's vertical velocity estimate
+    lag the walking bias by 0.1–0.2 m/s. Here the density is the data sheet's stability
+    doubled as the plugin doubles the others, over the same correlation time:
+    2 × 0.25 mg × √(2 / 300 s) = 4.0e-4 m/s³/√Hz (see :data:`ACCEL_BIAS_RANDOM_WALK`). The
+    plugin models the biases as Gauss-Markov processes (correlation times 1000 s gyro,
+    300 s accel); here they are pure random walks, which match it over the first minute or
+    two and keep growing after that: after 10 min the accelerometer bias has σ ≈ 0.01 m/s²
+    per axis.
     """
 
     rate_hz: float = param(250.0, unit="Hz", min=50.0, max=1000.0, doc="Sample rate.")
@@ -191,11 +218,13 @@ class ImuParams:
         doc="Accelerometer white-noise density (0.004, PX4 Gazebo IMU plugin).",
     )
     accel_bias_random_walk: float = param(
-        2.0 * 3.0e-3,
+        ACCEL_BIAS_RANDOM_WALK,
         unit="m/s³/√Hz",
         min=0.0,
         max=0.1,
-        doc="Accelerometer bias random-walk density (0.006, PX4 Gazebo IMU plugin).",
+        doc="Accelerometer bias random-walk density (4.0e-4: the ADIS16448's 0.25 mg in-run "
+        "bias stability over the plugin's 300 s correlation time, doubled; PX4's Gazebo "
+        "plugin has 0.006).",
     )
     accel_turn_on_bias_sigma: float = param(
         0.0,
@@ -285,10 +314,18 @@ class Imu:
 
 @dataclass(frozen=True)
 class GpsParams:
-    """GNSS receiver; noise σ are PX4 EKF2's default GPS observation noise.
+    """GNSS receiver error: white noise plus a slowly wandering (Gauss-Markov) position error.
 
-    ``horizontal_sigma_m`` is per axis (north and east each), as EKF2 reads both its
-    ``EKF2_GPS_P_NOISE`` and the receiver's ``eph``.
+    σ are per axis (north and east each, and down), as EKF2 reads both its
+    ``EKF2_GPS_P_NOISE`` and the receiver's ``eph``. The receiver reports as its accuracy
+    the total σ of its position error (white and wandering together) and the velocity σ.
+
+    The wandering error follows ``e' = −e/τ + w`` exactly discretised at the solution rate.
+    It starts at zero at power-on, as in PX4's Gazebo GPS plugin: the world's coordinates
+    are taken to be where this receiver put them when it started, so what errs is how far it
+    has wandered since, ``σ·√(1 − exp(−2t/τ))`` after a time ``t`` (6 cm per horizontal
+    axis after 10 s, 14 cm after a minute, the full σ after many minutes). Over seconds the
+    position is smooth and consistent with the Doppler velocity, as real receivers' is.
     """
 
     rate_hz: float = param(5.0, unit="Hz", min=1.0, max=20.0, doc="Solution rate.")
@@ -301,25 +338,51 @@ class GpsParams:
         "(PX4 EKF2_GPS_DELAY default).",
     )
     horizontal_sigma_m: float = param(
-        0.5,
+        0.03,
         unit="m",
         min=0.0,
         max=20.0,
-        doc="White position noise σ, north and east each (EKF2_GPS_P_NOISE default).",
+        doc="White position noise σ, north and east each (a receiver's solution-to-solution "
+        "scatter: centimetres).",
     )
     vertical_sigma_m: float = param(
-        0.75,
+        0.05,
         unit="m",
         min=0.0,
         max=50.0,
-        doc="White position noise σ, down: 1.5 × horizontal, EKF2's assumed VDOP/HDOP.",
+        doc="White position noise σ, down.",
     )
     velocity_sigma_mps: float = param(
-        0.3,
+        0.05,
         unit="m/s",
         min=0.0,
         max=5.0,
-        doc="White velocity noise σ per axis (EKF2_GPS_V_NOISE default).",
+        doc="White velocity noise σ per axis (u-blox M8/M9 class Doppler velocity: 0.05 m/s).",
+    )
+    horizontal_drift_sigma_m: float = param(
+        0.25,
+        unit="m",
+        min=0.0,
+        max=20.0,
+        doc="Stationary σ of the wandering position error, north and east each (a project "
+        "choice: a good receiver in open sky, half EKF2_GPS_P_NOISE; a standalone receiver's "
+        "specification is about 1 m, RTK's 1 cm).",
+    )
+    vertical_drift_sigma_m: float = param(
+        0.375,
+        unit="m",
+        min=0.0,
+        max=50.0,
+        doc="Stationary σ of the wandering position error, down: 1.5 × horizontal, EKF2's "
+        "assumed VDOP/HDOP.",
+    )
+    drift_correlation_s: float = param(
+        300.0,
+        unit="s",
+        min=1.0,
+        max=36_000.0,
+        doc="Correlation time of the wandering error (PX4's Gazebo GPS plugin: 60 s; "
+        "standalone receivers' errors are correlated over minutes).",
     )
     satellites: int = param(
         10, unit="", min=4, max=64, doc="Satellites reported while the receiver has a fix."
@@ -327,6 +390,28 @@ class GpsParams:
 
     def __post_init__(self) -> None:
         _check_sensor_params(self, self.rate_hz)
+
+    @property
+    def horizontal_accuracy_m(self) -> float:
+        """Total σ of the horizontal position error per axis, reported as ``eph`` [m]."""
+        return math.hypot(self.horizontal_sigma_m, self.horizontal_drift_sigma_m)
+
+    @property
+    def vertical_accuracy_m(self) -> float:
+        """Total σ of the vertical position error, reported as ``epv`` [m]."""
+        return math.hypot(self.vertical_sigma_m, self.vertical_drift_sigma_m)
+
+
+WHITE_GPS = GpsParams(
+    horizontal_sigma_m=0.5,
+    vertical_sigma_m=0.75,
+    velocity_sigma_mps=0.3,
+    horizontal_drift_sigma_m=0.0,
+    vertical_drift_sigma_m=0.0,
+)
+"""A receiver with white noise only, at PX4 EKF2's default observation σ (EKF2_GPS_P_NOISE
+0.5 m, 1.5 × vertically, EKF2_GPS_V_NOISE 0.3 m/s): every solution's error independent, the
+noise model a Kalman filter assumes, for consistency tests."""
 
 
 class _TruthHistory:
@@ -387,13 +472,15 @@ class _TruthHistory:
 
 
 class Gps:
-    """GNSS receiver: delayed truth + white noise, with injectable fix loss and glitches.
+    """GNSS receiver: delayed truth + wandering error + white noise, with injectable fix
+    loss and glitches.
 
     A solution arriving at ``t`` describes the vehicle at ``t − delay``, interpolated from the
     truth history. Until the history reaches back that far (the first ``delay`` of a run),
     the receiver reports ``NO_FIX``, as a receiver still acquiring does. A ``NO_FIX`` sample
     carries zero position and velocity, zero satellites and accuracies of
-    :data:`NO_FIX_POSITION_ACCURACY_M` and :data:`NO_FIX_SPEED_ACCURACY_MPS`.
+    :data:`NO_FIX_POSITION_ACCURACY_M` and :data:`NO_FIX_SPEED_ACCURACY_MPS`. The wandering
+    error keeps evolving through fix losses and glitches.
     """
 
     def __init__(self, params: GpsParams, rng: np.random.Generator, geo: GeoReference) -> None:
@@ -405,6 +492,19 @@ class Gps:
         self._history = _TruthHistory(self._delay_us)
         self._fix_faults: _Faults[GpsFixType] = _Faults()
         self._glitches: _Faults[Vec3] = _Faults()
+        # The wandering error: zero at power-on, as in PX4's Gazebo plugin (the world's
+        # coordinates are where this receiver put them when it started), then one exact
+        # Gauss-Markov step per solution (the rate is fixed, so the step is too).
+        phi = math.exp(-1.0 / (params.rate_hz * params.drift_correlation_s))
+        root = math.sqrt(1.0 - phi * phi)
+        h, v = params.horizontal_drift_sigma_m, params.vertical_drift_sigma_m
+        self._drift_step = (phi, h * root, v * root)
+        self._drift: Vec3 = (0.0, 0.0, 0.0)
+
+    @property
+    def drift_m(self) -> Vector3:
+        """The wandering position error in the latest solution [m], NED."""
+        return np.array(self._drift)
 
     def inject_fix_loss(self, start_us: int, duration_us: int) -> None:
         """Report ``NO_FIX`` for solutions arriving in ``[start_us, start_us + duration_us)``."""
@@ -428,8 +528,16 @@ class Gps:
         if not self._schedule.due(state.time_us):
             return None
         now = state.time_us
-        # Drawn even when unused, so that a fault leaves the noise of later samples unchanged.
-        noise = self._rng.standard_normal(6).tolist()
+        # Drawn even when unused, so that a fault leaves the noise of later samples unchanged:
+        # white position and velocity noise, then the wandering error's steps.
+        noise = self._rng.standard_normal(9).tolist()
+        phi, step_h, step_v = self._drift_step
+        dn, de, dd = self._drift
+        self._drift = (
+            phi * dn + step_h * noise[6],
+            phi * de + step_h * noise[7],
+            phi * dd + step_v * noise[8],
+        )
         truth = self._history.at(now - self._delay_us)
         if truth is None or self._fix_faults.active(now) is not None:
             return GpsSample(
@@ -445,12 +553,10 @@ class Gps:
                 satellites=0,
             )
         (pn, pe, pd), (vn, ve, vd) = truth
-        h, v, sv = (
-            self.params.horizontal_sigma_m,
-            self.params.vertical_sigma_m,
-            self.params.velocity_sigma_mps,
-        )
-        pos = np.array([pn + h * noise[0], pe + h * noise[1], pd + v * noise[2]])
+        p = self.params
+        h, v, sv = p.horizontal_sigma_m, p.vertical_sigma_m, p.velocity_sigma_mps
+        dn, de, dd = self._drift
+        pos = np.array([pn + dn + h * noise[0], pe + de + h * noise[1], pd + dd + v * noise[2]])
         glitch = self._glitches.active(now)
         if glitch is not None:
             pos += glitch
@@ -462,10 +568,10 @@ class Gps:
             lon_deg=lon,
             alt_m=alt,
             vel_ned=np.array([vn + sv * noise[3], ve + sv * noise[4], vd + sv * noise[5]]),
-            eph_m=self.params.horizontal_sigma_m,
-            epv_m=self.params.vertical_sigma_m,
-            speed_accuracy_mps=self.params.velocity_sigma_mps,
-            satellites=self.params.satellites,
+            eph_m=p.horizontal_accuracy_m,
+            epv_m=p.vertical_accuracy_m,
+            speed_accuracy_mps=sv,
+            satellites=p.satellites,
         )
 
 

@@ -10,6 +10,9 @@ Each physics step (500 Hz): the physics advances; every sensor is polled and wha
 delivers goes to the estimator; on every IMU sample (250 Hz) the controllers run on the
 estimate; at 50 Hz the commander decides what the controllers should do.
 
+Geofence: a box :data:`GEOFENCE_MARGIN_M` inside where the body would touch the arena's
+walls, with GF_ACTION HOLD.
+
 Collisions: the rover's bumper stops it (the rover model's contact); a copter whose body
 (a 0.3 m radius around its centre, in plan view, as the aerial obstacles are full
 height) touches an obstacle or wall has crashed: its motors stop, it drops, and
@@ -81,6 +84,15 @@ COMMANDER_RATE_HZ = 50.0
 IDLE_THROTTLE = 0.15
 """Motor command while armed on the ground (thrust ∝ u²: 2 % of full thrust)."""
 COPTER_BODY_RADIUS_M = 0.3
+GEOFENCE_MARGIN_M = {VehicleKind.COPTER: 0.15, VehicleKind.ROVER: 0.05}
+"""Braking margin between the default geofence and the point where the vehicle's body would
+touch a wall [m]. The fence is predictive (GF_PREDICT: it acts on the stopping point at
+the commander's assumed deceleration); the margin is what the hold overshoots that point
+by (the copter from the 1 m/s of automatic flight, measured in tests/sitl/test_vehicle.py;
+the rover stops from its 0.22 m/s top speed in 5 cm at RD_MAX_ACCEL). The copter's fence
+is then 0.45 m from the walls, the rover's 0.155 m: closer than the policies' own
+collision rules (LIDAR range below 0.5 m and 0.19 m), so a policy meets its own rule
+first."""
 
 Vector3 = NDArray[np.float64]
 
@@ -142,10 +154,6 @@ class SimulatedVehicle:
         self.commander = Commander(config.kind)
         self.commander.params = self.registry.add(self.commander.params, self._set_commander)
         self.commander.navigator = self.registry.add(self.commander.navigator, self._set_navigator)
-        # The fence runs through the outermost spawn points: a vehicle can always arm at a
-        # spawn point, and beyond the fence there is the whole spawn clearance to brake in.
-        h = world.half_size - world.spawn.clearance
-        self.commander.geofence = GeofenceBox(-h, h, -h, h)
         self.battery_params = config.battery
         self.physics: Multirotor | Rover
         self.copter_control: MultirotorController | None = None
@@ -164,6 +172,11 @@ class SimulatedVehicle:
             self.rover_control.register_params(self.registry)
             self.rover_guidance = self.registry.add(self.rover_guidance, self._set_guidance)
         self._footprint = ClearanceTracker(world, self.body_radius_m)
+        # The fence: where the vehicle's body would come within a braking margin of the
+        # walls (GF_PREDICT acts on the predicted stopping point, the margin takes what the
+        # hold overshoots that point by).
+        h = world.half_size - self.body_radius_m - GEOFENCE_MARGIN_M[config.kind]
+        self.commander.geofence = GeofenceBox(-h, h, -h, h)
         start = config.start_ned
         if start is None:
             spawn, _ = world.sample_start_goal(rng_stream(config.seed, "start"))

@@ -178,11 +178,21 @@ def test_takeoff_goes_to_the_takeoff_altitude_then_holds() -> None:
     assert commander.takeoff().reason == "not armed"
     commander.arm()
     assert commander.takeoff(altitude_m=3.0).accepted
-    setpoint = commander.update(nav(20)).setpoint
-    assert setpoint is not None and setpoint.position_ned is not None
-    assert setpoint.position_ned[2] == pytest.approx(-3.0)
+    navigator = commander.navigator
+    climb = []
+    for t in range(20, 2000, 20):  # on the ground, then low: the climb rate ramps up
+        setpoint = commander.update(nav(t, 0.0 if t < 1000 else 0.5)).setpoint
+        assert setpoint is not None and setpoint.velocity is not None
+        assert setpoint.position_ned is not None and math.isnan(setpoint.position_ned[2])
+        climb.append(-setpoint.velocity[2])
+    assert climb[:2] == pytest.approx([0.0, navigator.climb_acceleration_mps2 * 0.02])
+    assert max(np.diff(climb)) <= navigator.climb_acceleration_mps2 * 0.02 + 1e-9
+    assert climb[-1] == pytest.approx(navigator.takeoff_speed_mps)  # MPC_TKO_SPEED, no more
+    near = commander.update(nav(2020, 2.7)).setpoint  # 0.3 m to go: slowing down
+    assert near is not None and near.velocity is not None
+    assert 0.0 < -near.velocity[2] < navigator.takeoff_speed_mps
     assert commander.mode is FlightMode.TAKEOFF
-    hold = commander.update(nav(40, 3.0)).setpoint
+    hold = commander.update(nav(2040, 3.0)).setpoint
     assert commander.mode is FlightMode.HOLD  # PX4 loiters once the takeoff altitude is reached
     assert hold is not None and hold.position_ned is not None
     assert hold.position_ned[2] == pytest.approx(-3.0)

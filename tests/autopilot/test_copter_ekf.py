@@ -1,8 +1,12 @@
 """Copter EKF against kinematically exact truth fed through the simulated sensors.
 
 Most tests use filter parameters matched to the simulated sensors (:func:`matched_params`):
-consistency can only be asked of a filter whose noise model is the truth's. The fault tests
-also run with PX4's defaults, which are several times more conservative.
+consistency can only be asked of a filter whose noise model is the truth's. The GPS is
+therefore the white-noise receiver :data:`sitl.sensors.WHITE_GPS` (σ 0.5 m / 0.75 m /
+0.3 m/s, EKF2's default observation noise), the noise model a Kalman filter assumes; the
+vehicle's default receiver has a slowly wandering error instead, which no filter fed only
+GPS could tell from motion. The fault tests also run with PX4's defaults, which are several
+times more conservative.
 """
 
 from __future__ import annotations
@@ -25,10 +29,10 @@ from autopilot.hardware import BaroSample, GpsSample, ImuSample, MagSample
 from autopilot.params import ParameterRegistry
 from autopilot.rotation import dcm_from_quat, euler_from_quat, quat_multiply
 from sitl.sensors import (
+    WHITE_GPS,
     Barometer,
     BaroParams,
     Gps,
-    GpsParams,
     Imu,
     ImuParams,
     Magnetometer,
@@ -119,7 +123,7 @@ class Rig:
 
     def __init__(self, seed: int, imu: ImuParams = IMU) -> None:
         self.imu = Imu(imu, np.random.default_rng([seed, 1]))
-        self.gps = Gps(GpsParams(), np.random.default_rng([seed, 2]), GEO)
+        self.gps = Gps(WHITE_GPS, np.random.default_rng([seed, 2]), GEO)
         self.baro = Barometer(BaroParams(), np.random.default_rng([seed, 3]), GEO)
         self.mag = Magnetometer(MagParams(), np.random.default_rng([seed, 4]))
 
@@ -262,7 +266,7 @@ def test_horizontal_rmse_is_below_gps_sigma(monte_carlo: dict[str, np.ndarray]) 
     0.5 m per-axis σ (the raw GPS horizontal RMSE is 0.71 m)."""
     rmse = float(np.sqrt(np.mean(monte_carlo["horizontal"] ** 2)))
     print(f"horizontal RMSE {rmse:.3f} m")
-    assert rmse < GpsParams().horizontal_sigma_m
+    assert rmse < WHITE_GPS.horizontal_sigma_m
 
 
 # --- GPS faults -------------------------------------------------------------------------

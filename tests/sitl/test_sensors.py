@@ -16,6 +16,7 @@ from autopilot.params import ParamError
 from autopilot.rotation import dcm_from_quat, quat_from_euler
 from sitl.sensors import (
     NO_FIX_POSITION_ACCURACY_M,
+    WHITE_GPS,
     Barometer,
     BaroParams,
     FaultWindow,
@@ -211,11 +212,18 @@ def gps_ned(sample: GpsSample) -> np.ndarray:
     return GEO.to_ned(sample.lat_deg, sample.lon_deg, sample.alt_m)
 
 
-QUIET_GPS = GpsParams(horizontal_sigma_m=0.0, vertical_sigma_m=0.0, velocity_sigma_mps=0.0)
+QUIET_GPS = GpsParams(
+    horizontal_sigma_m=0.0,
+    vertical_sigma_m=0.0,
+    velocity_sigma_mps=0.0,
+    horizontal_drift_sigma_m=0.0,
+    vertical_drift_sigma_m=0.0,
+)
 
 
-def test_gps_noise_sigma_and_reported_accuracy() -> None:
-    params = GpsParams()
+def test_white_gps_noise_sigma_and_reported_accuracy() -> None:
+    """The white-noise receiver: independent errors at EKF2's default σ."""
+    params = WHITE_GPS
     gps = Gps(params, rng(5), GEO)
     truth = np.array([12.0, -30.0, -25.0])
     period = round(1e6 / params.rate_hz)
@@ -241,6 +249,66 @@ def test_gps_noise_sigma_and_reported_accuracy() -> None:
         assert relative_error(position_error[:, axis].std(), sigma) < 0.1
         assert abs(position_error[:, axis].mean()) < 4 * sigma / math.sqrt(N_SAMPLES)
         assert relative_error(velocity_error[:, axis].std(), params.velocity_sigma_mps) < 0.1
+        # White: consecutive errors are uncorrelated.
+        e = position_error[:, axis] - position_error[:, axis].mean()
+        assert abs(np.mean(e[1:] * e[:-1]) / np.var(e)) < 4 / math.sqrt(N_SAMPLES)
+
+
+def _static_gps_errors(params: GpsParams, seed: int, seconds: float) -> tuple[np.ndarray, ...]:
+    """Position and velocity errors of a receiver at rest, and its reported accuracies."""
+    gps = Gps(params, rng(seed), GEO)
+    truth = np.array([12.0, -30.0, -25.0])
+    period = round(1e6 / params.rate_hz)
+    positions, velocities, accuracies = [], [], []
+    for k in range(round(seconds * params.rate_hz)):
+        sample = gps.poll(make_state(k * period, position=truth))
+        assert sample is not None
+        if sample.fix_type != GpsFixType.FIX_3D:
+            continue
+        positions.append(gps_ned(sample) - truth)
+        velocities.append(sample.vel_ned)
+        accuracies.append((sample.eph_m, sample.epv_m, sample.speed_accuracy_mps))
+    return np.array(positions), np.array(velocities), np.array(accuracies)
+
+
+def test_default_gps_error_wanders_slowly_with_small_white_noise() -> None:
+    """The default receiver: a Gauss-Markov position error (σ 0.25 / 0.375 m, τ 300 s) from
+    zero at power-on, with centimetres of white noise on top, white Doppler velocity, and
+    its total σ reported."""
+    params = GpsParams()
+    tau, rate = params.drift_correlation_s, params.rate_hz
+    drift = np.array([params.horizontal_drift_sigma_m] * 2 + [params.vertical_drift_sigma_m])
+    white = np.array([params.horizontal_sigma_m] * 2 + [params.vertical_sigma_m])
+    # Over many receivers (seeds), the error after t grows as the Gauss-Markov process's
+    # σ·√(1 − exp(−2t/τ)) from zero, plus the white noise.
+    first, last = [], []
+    for seed in range(400):
+        position, _, accuracy = _static_gps_errors(params, seed, 60.2)
+        first.append(position[0])
+        last.append(position[-1])
+        assert accuracy[0] == pytest.approx(
+            [params.horizontal_accuracy_m, params.vertical_accuracy_m, params.velocity_sigma_mps]
+        )
+    t_first, t_last = 0.2, (len(position) + 0) / rate
+    for errors, t in ((np.array(first), t_first), (np.array(last), t_last)):
+        expected = np.sqrt(drift**2 * (1 - math.exp(-2 * t / tau)) + white**2)
+        assert np.all(np.abs(errors.std(axis=0) / expected - 1.0) < 0.12)
+    assert np.all(np.sqrt(drift**2 * (1 - math.exp(-2 * 10 / tau)) + white**2) < 0.12)
+    # One long run: white velocity noise, and position steps of a few centimetres.
+    position, velocity, _ = _static_gps_errors(params, 1000, 200.0)
+    for axis in range(3):
+        assert relative_error(velocity[:, axis].std(), params.velocity_sigma_mps) < 0.1
+    steps = np.diff(position, axis=0)
+    assert np.all(np.abs(steps.std(axis=0) / (math.sqrt(2) * white) - 1.0) < 0.15)
+
+
+def test_gps_drift_keeps_evolving_through_a_fix_loss() -> None:
+    """Faults leave the wandering error (and every later draw) as without them."""
+    faulty, clean = Gps(GpsParams(), rng(3), GEO), Gps(GpsParams(), rng(3), GEO)
+    faulty.inject_fix_loss(1_000_000, 2_000_000)
+    gps_run(faulty)
+    gps_run(clean)
+    np.testing.assert_array_equal(faulty.drift_m, clean.drift_m)
 
 
 @pytest.mark.parametrize("step_us", [PHYSICS_STEP_US, 100])

@@ -156,6 +156,17 @@ def test_takeoff_with_nan_altitude_uses_mis_takeoff_alt(vehicle: Vehicle) -> Non
     assert vehicle.commander.mode is FlightMode.TAKEOFF
 
 
+def takeoff_altitude(commander: Commander) -> float:
+    """Where the takeoff begun on the wire ends [m, down]: climb until the commander holds
+    (a takeoff's setpoint is a climb rate; the hold that follows it is at the altitude)."""
+    for step in range(1, 400):
+        setpoint = commander.update(nav(100 + 20 * step, (0.0, 0.0, -0.05 * step))).setpoint
+        if commander.mode is FlightMode.HOLD:
+            assert setpoint is not None and setpoint.position_ned is not None
+            return setpoint.position_ned[2]
+    raise AssertionError("the takeoff never ended")
+
+
 def test_takeoff_altitude_is_amsl_as_px4_reads_it(vehicle: Vehicle) -> None:
     commander = vehicle.commander
     commander.arm()
@@ -164,9 +175,7 @@ def test_takeoff_altitude_is_amsl_as_px4_reads_it(vehicle: Vehicle) -> None:
     assert "takeoff altitude 112.0 m out of range" in texts(too_high)[0]
     replies = vehicle.long(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, 498.0)
     assert result(replies) == ACCEPTED
-    setpoint = commander.update(nav(100)).setpoint
-    assert setpoint is not None and setpoint.position_ned is not None
-    assert setpoint.position_ned[2] == pytest.approx(-10.0)
+    assert takeoff_altitude(commander) == pytest.approx(-10.0)
 
 
 def test_a_takeoff_altitude_below_the_minimum_is_raised(vehicle: Vehicle) -> None:
@@ -175,10 +184,8 @@ def test_a_takeoff_altitude_below_the_minimum_is_raised(vehicle: Vehicle) -> Non
     vehicle.commander.arm()
     replies = vehicle.long(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, 2.0)
     assert result(replies) == ACCEPTED
-    setpoint = vehicle.commander.update(nav(100)).setpoint
-    assert setpoint is not None and setpoint.position_ned is not None
     minimum = vehicle.commander.navigator.takeoff_altitude_m
-    assert setpoint.position_ned[2] == pytest.approx(-minimum)
+    assert takeoff_altitude(vehicle.commander) == pytest.approx(-minimum)
 
 
 def test_takeoff_to_a_position_is_denied(vehicle: Vehicle) -> None:
@@ -191,9 +198,7 @@ def test_takeoff_as_command_int_relative_to_home(vehicle: Vehicle) -> None:
     vehicle.commander.arm()
     frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     assert result(vehicle.int_(mavlink.MAV_CMD_NAV_TAKEOFF, frame, (), 0, 0, 4.0)) == ACCEPTED
-    setpoint = vehicle.commander.update(nav(100)).setpoint
-    assert setpoint is not None and setpoint.position_ned is not None
-    assert setpoint.position_ned[2] == pytest.approx(-4.0)
+    assert takeoff_altitude(vehicle.commander) == pytest.approx(-4.0)
 
 
 def test_land_and_return_to_launch(flying: Vehicle) -> None:
