@@ -200,6 +200,23 @@ class VehicleLink:
     def request_message(self, message_id: int) -> CommandAck:
         return self.command(mavlink.MAV_CMD_REQUEST_MESSAGE, (float(message_id),))
 
+    def set_param(self, name: str, value: float, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """PARAM_SET of a float parameter, resent until the vehicle's PARAM_VALUE echoes it;
+        returns the value the vehicle holds (a refused value echoes the old one)."""
+        assert self.sysid is not None, "no heartbeat yet"
+        for _ in range(retries + 1):
+            self.last.pop("PARAM_VALUE", None)
+            self.mav.param_set_send(
+                self.sysid, self.compid, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32
+            )
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                self.pump(0.02)
+                echo = self.last.get("PARAM_VALUE")
+                if echo is not None and str(echo.param_id).rstrip("\x00") == name:
+                    return float(echo.param_value)
+        raise LinkError(f"no PARAM_VALUE for {name} after {retries + 1} tries")
+
     def send_body_velocity(
         self, forward: float, right: float, down: float, yaw_rate: float
     ) -> None:

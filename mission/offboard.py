@@ -296,6 +296,10 @@ class OffboardController:
 
     def _take_off(self) -> None:
         link, height = self.link, self.settings.takeoff_alt_m
+        # PX4 raises a takeoff below MIS_TAKEOFF_ALT to it: set it to the height wanted.
+        held = link.set_param("MIS_TAKEOFF_ALT", height)
+        if not math.isclose(held, height, abs_tol=1e-3):
+            raise FlightAbortError(EXIT_REFUSED, f"MIS_TAKEOFF_ALT {height} m refused ({held})")
         link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
         link.wait(lambda: "HOME_POSITION" in link.last, 5.0, "HOME_POSITION")
         home_amsl = link.last["HOME_POSITION"].altitude / 1000.0
