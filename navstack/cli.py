@@ -78,7 +78,8 @@ def _command_line() -> str:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from policy.train import PAPER_EPISODES, TrainSettings, train
+    from policy.tasks import PAPER_EPISODES
+    from policy.train import TrainSettings, train
 
     episodes = args.episodes
     if episodes is None and args.steps is None:

@@ -64,14 +64,16 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from policy.envs import FIDELITIES, Fidelity
 from policy.stats import bootstrap_ci, iqm, wilson_interval
-from policy.tasks import TASKS, Robot
-from policy.train import PAPER_EPISODES, TrainSettings
+
+if TYPE_CHECKING:
+    from policy.train import TrainSettings
+from policy.tasks import PAPER_EPISODES, TASKS, Robot
 
 Budget = Literal["paper", "quick", "tiny"]
 WorldsMode = Literal["paper", "procedural"]
@@ -266,6 +268,8 @@ def _procedural_file(out_dir: Path, robot: Robot, seed: int) -> Path:
 
 def plan_runs(config: StudyConfig, out_dir: Path, command: str = "") -> list[RunSpec]:
     """Every run of the grid, in (robot, η, seed) order."""
+    from policy.train import TrainSettings
+
     out_dir = out_dir.resolve()
     n_eval = config.eval_episodes()
     specs = []

@@ -131,6 +131,9 @@ TERRESTRIAL = TaskSpec(
 
 TASKS: dict[Robot, TaskSpec] = {"aerial": AERIAL, "terrestrial": TERRESTRIAL}
 
+PAPER_EPISODES: dict[Robot, int] = {"aerial": 500, "terrestrial": 5000}
+"""The paper's training budgets in episodes (§III-B, §III-C)."""
+
 
 @dataclass(frozen=True)
 class StepResult:

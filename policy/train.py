@@ -58,8 +58,6 @@ CSV_FIELDS = (
     "moving_success",
     "wall_s",
 )
-PAPER_EPISODES: dict[Robot, int] = {"aerial": 500, "terrestrial": 5000}
-"""The paper's training budgets (§III-B, §III-C)."""
 MOVING_WINDOW = 100
 """Episodes in the moving averages (the authors' best-checkpoint window)."""
 
