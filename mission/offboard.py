@@ -397,8 +397,10 @@ class OffboardController:
         if link.mode is not FlightMode.OFFBOARD and link.mode is not None:
             silent = time.monotonic() - link.last_heard_s
             if silent < s.link_timeout_s:
+                said = f" (it said: {link.texts[-1]!r})" if link.texts else ""
                 raise FlightAbortError(
-                    EXIT_FAILSAFE, f"the vehicle left OFFBOARD for {link.mode.name} by itself"
+                    EXIT_FAILSAFE,
+                    f"the vehicle left OFFBOARD for {link.mode.name} by itself{said}",
                 )
         if time.monotonic() - link.last_heard_s < s.link_timeout_s:
             return
