@@ -79,10 +79,12 @@ class GoalResult:
 
     Attributes:
         goal_ned: the goal [m].
-        outcome: "reached", "collision" (LIDAR below the task's threshold) or "timeout".
+        outcome: "reached", "collision" (LIDAR below the task's threshold), "timeout", or
+            "failsafe" (an evaluation episode the vehicle or a refusal ended).
         time_s: vehicle time spent on it [s].
         path_m: distance flown, from the estimate [m].
         min_lidar_m: smallest LIDAR range seen [m].
+        reason: why an episode ended in "failsafe" (the abort's message), else "".
     """
 
     goal_ned: Array
@@ -90,6 +92,7 @@ class GoalResult:
     time_s: float
     path_m: float
     min_lidar_m: float
+    reason: str = ""
 
     def line(self, index: int, total: int, aerial: bool = True) -> str:
         north, east, down = (float(v) for v in self.goal_ned)
@@ -259,7 +262,7 @@ class OffboardController:
         except FlightAbortError as abort:
             self.say(f"episode aborted: {abort.reason}")
             elapsed = (self.link.time_boot_ms - start_ms) / 1e3
-            return GoalResult(np.asarray(goal), "failsafe", elapsed, 0.0, math.nan)
+            return GoalResult(np.asarray(goal), "failsafe", elapsed, 0.0, math.nan, abort.reason)
 
     def _prepare(self) -> None:
         link, s = self.link, self.settings

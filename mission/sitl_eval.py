@@ -79,7 +79,8 @@ def evaluate_in_sitl(
                         path_ned=np.array(path, dtype=np.float64),
                     )
                 )
-                say(f"episode {i}/{episodes}: {result.outcome} in {result.time_s:.1f} s")
+                why = f" ({result.reason})" if result.reason else ""
+                say(f"episode {i}/{episodes}: {result.outcome} in {result.time_s:.1f} s{why}")
         finally:
             link.close()
     return summarise(policy, world, "sitl", seed, records), records
