@@ -477,12 +477,33 @@ def _report(
         on_done(spec, None if exc is not None else result[k], exc)
 
 
+def _end_with_parent(parent_pid: int) -> None:
+    """Worker initialiser: on Linux, the kernel ends this worker when the study process
+    dies. A SIGTERM (a batch scheduler's, ``kill``) or SIGKILL of ``navstack reproduce``
+    runs none of its clean-up, and its workers would go on training, unseen, for hours;
+    what they leave behind resumes from the last checkpoint next time."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1  # <linux/prctl.h>
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+
 def _run_local(specs: Sequence[RunSpec], jobs: int, on_done: OnDone) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+    with ProcessPoolExecutor(
+        max_workers=jobs,
+        mp_context=context,
+        initializer=_end_with_parent,
+        initargs=(os.getpid(),),
+    ) as pool:
         futures: dict[Future[list[dict[str, Any]]], list[RunSpec]] = {
             pool.submit(run_group, group): group for group in _groups(specs)
         }

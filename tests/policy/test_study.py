@@ -7,6 +7,9 @@ import csv
 import dataclasses
 import json
 import math
+import subprocess
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -181,6 +184,45 @@ def test_interrupted_runs_resume_or_restart(tmp_path: Path) -> None:
     summary = run_group([broken])[0]
     assert not summary["resumed"] and summary["train"]["episodes"] == 3
     assert run_group([broken])[0] == summary  # finished: returned as it is
+
+
+def _children(pid: int) -> set[int]:
+    found: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found.update(int(c) for c in (task / "children").read_text().split())
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_killing_the_study_ends_its_workers(tmp_path: Path) -> None:
+    """SIGKILL of the study process (no clean-up runs) still ends the training workers."""
+    out = tmp_path / "study"
+    argv = ["--budget", "quick", "--robots", "terrestrial", "--etas", "2", "--seeds", "1",
+            "--jobs", "1", "--no-progress", "--out", str(out)]  # fmt: skip
+    study = subprocess.Popen([sys.executable, "-m", "policy.study", *argv])
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "runs" / "terrestrial-eta2-seed0" / "episodes.csv").exists():
+            assert study.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
+        workers = _children(study.pid)
+        assert workers
+        study.kill()
+        study.wait(10)
+        deadline = time.monotonic() + 15
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not [w for w in workers if _alive(w)]
+    finally:
+        if study.poll() is None:
+            study.kill()
 
 
 def test_procedural_worlds_train_on_one_arena_and_test_on_held_out_ones(tmp_path: Path) -> None:
