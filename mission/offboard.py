@@ -415,10 +415,17 @@ class OffboardController:
             raise FlightAbortError(
                 EXIT_LINK_LOST, f"link lost and not back within {s.reconnect_s:.0f} s"
             ) from None
-        self.say("link back; taking OFFBOARD again")
-        link.pump(0.2)
-        if link.mode is not FlightMode.OFFBOARD:
-            self._enter_offboard()
+        # The heartbeat from before the outage says nothing about the mode now: the
+        # vehicle's failsafe may have left OFFBOARD meanwhile.
+        link.last.pop("HEARTBEAT", None)
+        link.wait(lambda: self._keep_streaming() and "HEARTBEAT" in link.last, s.reconnect_s,
+                  "a heartbeat after the outage")  # fmt: skip
+        if link.mode is FlightMode.OFFBOARD:
+            self.say("link back; still in OFFBOARD")
+            return
+        mode = "unknown" if link.mode is None else link.mode.name
+        self.say(f"link back; the vehicle is in {mode}; taking OFFBOARD again")
+        self._enter_offboard()
 
     def _finish(self) -> None:
         link = self.link

@@ -49,6 +49,19 @@ def _speedup(text: str) -> float | None:
     return value
 
 
+BUNDLED_POLICIES = ("aerial", "terrestrial")
+POLICY_HELP = "a policy file (.pt), or aerial / terrestrial for a bundled one"
+
+
+def _policy_file(text: str) -> Path:
+    """A path, or the name of a bundled policy where no such file is here."""
+    if text in BUNDLED_POLICIES and not Path(text).exists():
+        from mission.scenarios import bundled_policy
+
+        return bundled_policy(text)
+    return Path(text)
+
+
 def _pair(text: str) -> tuple[float, float]:
     try:
         north, east = (float(part) for part in text.split(","))
@@ -233,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--connect", default="udpin:127.0.0.1:14540",
         help="pymavlink URL (default: PX4's offboard API link of instance 0)",
     )  # fmt: skip
-    fly.add_argument("--policy", type=Path, required=True, help="a policy file (.pt)")
+    fly.add_argument("--policy", type=_policy_file, required=True, help=POLICY_HELP)
     goals = fly.add_mutually_exclusive_group(required=True)
     goals.add_argument(
         "--goal", action="append", help="X,Y[,Z]: north, east, altitude above home [m]"
@@ -284,7 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.set_defaults(handler=_train)
 
     evaluate = commands.add_parser("eval", help="evaluate a policy on fixed seeded episodes")
-    evaluate.add_argument("--policy", type=Path, required=True, help="a policy file (.pt)")
+    evaluate.add_argument("--policy", type=_policy_file, required=True, help=POLICY_HELP)
     evaluate.add_argument("--world", help="world (default: the task's training world)")
     evaluate.add_argument("--episodes", type=int, default=100)
     evaluate.add_argument(
@@ -304,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     configure_parser(reproduce)
 
     export = commands.add_parser("export", help="export a policy file to TorchScript")
-    export.add_argument("--policy", type=Path, required=True)
+    export.add_argument("--policy", type=_policy_file, required=True, help=POLICY_HELP)
     export.add_argument("--out", type=Path, required=True, help="the .ts file to write")
     export.set_defaults(handler=_export)
 

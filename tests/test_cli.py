@@ -45,3 +45,17 @@ def test_simcheck_flies_drives_and_passes(capsys: pytest.CaptureFixture[str]) ->
     out = capsys.readouterr().out
     assert "FAIL" not in out
     assert out.strip().endswith("9 passed, 0 failed")
+
+
+def test_policy_options_take_a_bundled_name_or_a_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mission.scenarios import bundled_policy
+    from navstack.cli import _policy_file
+
+    monkeypatch.chdir(tmp_path)
+    assert _policy_file("aerial") == bundled_policy("aerial")
+    assert _policy_file("aerial").is_file()
+    assert _policy_file("runs/a8/best_actor.pt") == Path("runs/a8/best_actor.pt")
+    (tmp_path / "terrestrial").write_text("a file of that name wins")
+    assert _policy_file("terrestrial") == Path("terrestrial")
