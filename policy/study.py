@@ -326,6 +326,10 @@ def plan_runs(config: StudyConfig, out_dir: Path, command: str = "") -> list[Run
 # ------------------------------------------------------------------------------ one run
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def _clean(value: Any) -> Any:
     """JSON-safe: non-finite floats become null, tuples and paths lists and strings."""
     if isinstance(value, float):
@@ -935,7 +939,7 @@ def training_figure(robot: str, runs: Sequence[dict[str, Any]], out_dir: Path, p
                 series.mean(axis=0),
                 color=colour,
                 lw=1.2,
-                label=f"η = {eta} ({len(group)} seeds)",
+                label=f"η = {eta} ({_count(len(group), 'seed')})",
             )
             if len(group) > 1:
                 ax.fill_between(
@@ -1097,7 +1101,7 @@ def _report_markdown(
         ),
         "",
         f"- robots {', '.join(config.robots)}; η {', '.join(map(str, config.etas))}; "
-        f"{config.seeds} seeds (0–{config.seeds - 1}); {config.fidelity} fidelity",
+        f"{_count(config.seeds, 'seed')} (0–{config.seeds - 1}); {config.fidelity} fidelity",
         f"- budget `{config.budget}`: {episodes} training episodes per run"
         + (f"; TD3 overrides: {_overrides_text(config)}" if config.budget != "paper" else ""),
         f"- evaluation: {config.eval_episodes()} fixed episodes per actor and condition "
