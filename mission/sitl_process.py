@@ -51,7 +51,7 @@ class SitlProcess:
 def running_sitl(
     work_dir: Path,
     vehicle: str,
-    world: str,
+    world: str | None,
     *,
     instance: int = 0,
     speedup: str = "1",
@@ -59,15 +59,16 @@ def running_sitl(
     offboard_port: int | None = None,
     extra: Sequence[str] = (),
 ) -> Iterator[SitlProcess]:
-    """Start ``navstack sitl`` (ports: free ones unless given), wait until it listens,
-    yield it, and stop it (SIGTERM, then kill) when the block ends."""
+    """Start ``navstack sitl`` (ports: free ones unless given; ``world=None``: the
+    vehicle's training world), wait until it listens, yield it, and stop it (SIGTERM,
+    then kill) when the block ends."""
     work_dir.mkdir(parents=True, exist_ok=True)
     gcs = gcs_port or free_udp_port()
     offboard = offboard_port or free_udp_port()
     log = work_dir / f"sitl-{instance}.log"
     command = [
         sys.executable, "-m", "navstack", "sitl",
-        "--vehicle", vehicle, "--world", world,
+        "--vehicle", vehicle, *(("--world", world) if world else ()),
         "--instance", str(instance), "--speedup", speedup,
         "--gcs-port", str(gcs), "--offboard-port", str(offboard),
         "--params", str(work_dir / f"params-{instance}.json"),

@@ -11,41 +11,17 @@ import itertools
 import math
 import os
 import select
-import signal
-import socket
 import struct
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from mission.sitl_process import SitlProcess as Sitl
+from mission.sitl_process import running_sitl as _running_sitl
+
 _instances = itertools.count(20)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
-
-
-@dataclass(frozen=True)
-class Sitl:
-    """A running SITL: where it sends, and how it was started."""
-
-    process: subprocess.Popen[str]
-    instance: int
-    sysid: int
-    gcs_port: int
-    offboard_port: int
-    tcp_port: int | None
-    log: Path
-
-    def output(self) -> str:
-        return self.log.read_text()
 
 
 @contextmanager
@@ -55,47 +31,13 @@ def running_sitl(
     world: str | None = None,
     speedup: str = "4",
     extra: tuple[str, ...] = (),
-    tcp: bool = False,
 ) -> Iterator[Sitl]:
-    """A `navstack sitl` subprocess for the duration of the ``with`` block."""
-    instance = next(_instances)
-    gcs, offboard = free_udp_port(), free_udp_port()
-    tcp_port = 5760 + instance if tcp else None
-    log = tmp_path / f"sitl-{instance}.log"
-    command = [
-        sys.executable, "-m", "navstack", "sitl",
-        "--vehicle", vehicle,
-        "--instance", str(instance),
-        "--speedup", speedup,
-        "--gcs-port", str(gcs),
-        "--offboard-port", str(offboard),
-        "--params", str(tmp_path / f"params-{instance}.json"),
-        *(("--world", world) if world else ()),
-        *(("--tcp-port", str(tcp_port)) if tcp_port else ()),
-        *extra,
-    ]  # fmt: skip
-    with log.open("w") as sink:
-        process = subprocess.Popen(
-            command, stdout=sink, stderr=subprocess.STDOUT, text=True, env=os.environ.copy()
-        )
-    sitl = Sitl(process, instance, instance + 1, gcs, offboard, tcp_port, log)
-    try:
-        deadline = time.monotonic() + 30
-        while "offboard API" not in log.read_text():
-            if process.poll() is not None:
-                raise RuntimeError(f"navstack sitl exited:\n{log.read_text()}")
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"navstack sitl did not start:\n{log.read_text()}")
-            time.sleep(0.05)
+    """A `navstack sitl` subprocess for the duration of the ``with`` block, on an
+    instance number of its own."""
+    with _running_sitl(
+        tmp_path, vehicle, world, instance=next(_instances), speedup=speedup, extra=extra
+    ) as sitl:
         yield sitl
-    finally:
-        if process.poll() is None:
-            process.send_signal(signal.SIGTERM)
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
 
 
 # ---------------------------------------------------------------------------- peers
