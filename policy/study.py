@@ -42,9 +42,9 @@ The runs of one robot train together, their learning steps batched in one
 :class:`policy.td3.TD3Batch` (:func:`policy.train.train_group`; each run is still the run
 ``navstack train`` makes alone). Backends: ``local``, a process pool (spawn context, one
 robot's group per worker, one torch thread each) and ``ray``, one Ray task per group
-(``address="auto"`` joins a running cluster,
-whose nodes must all see ``DIR`` at the same path; without an address a local Ray
-instance is started and stopped).
+(``address="auto"`` or ``"HOST:PORT"`` joins a running cluster, whose nodes must all
+see ``DIR`` at the same path; without an address a local Ray instance is started and
+stopped).
 """
 
 from __future__ import annotations
@@ -53,6 +53,7 @@ import argparse
 import csv
 import dataclasses
 import datetime
+import ipaddress
 import json
 import math
 import os
@@ -523,6 +524,17 @@ def _run_local(specs: Sequence[RunSpec], jobs: int, on_done: OnDone) -> None:
             raise
 
 
+def _is_loopback(address: str) -> bool:
+    """Whether a Ray ``HOST:PORT`` address names this machine's loopback interface."""
+    host = address.rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 def _run_ray(
     specs: Sequence[RunSpec], jobs: int | None, address: str | None, on_done: OnDone
 ) -> None:
@@ -532,9 +544,11 @@ def _run_ray(
         # the runs (two tiny runs: 140 s instead of 20 s here), and the runs are the
         # work. Read by the raylet ray.init starts.
         os.environ.setdefault("RAY_worker_niceness", "0")
+    if not address or _is_loopback(address):
         # One machine, no cluster: every Ray socket on 127.0.0.1 (otherwise Ray binds the
-        # address other hosts would reach it by, even when told 127.0.0.1). Read when
-        # ray is first imported.
+        # address other hosts would reach it by, even when told 127.0.0.1, and rewrites
+        # a 127.0.0.1 head address to that one, where a loopback head is not). Read
+        # when ray is first imported.
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     import ray
 
@@ -1268,7 +1282,7 @@ def run_from_args(args: argparse.Namespace, *, command: str | None = None) -> in
         print(f"navstack reproduce: {exc}", file=sys.stderr)
         return 2
     print(
-        f"{len(result.ran)} runs trained and evaluated, {len(result.skipped)} already "
+        f"{_count(len(result.ran), 'run')} trained and evaluated, {len(result.skipped)} already "
         f"finished, {len(result.failed)} failed, in {result.wall_s:.0f} s"
     )
     for key in result.failed:

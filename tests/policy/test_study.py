@@ -7,6 +7,8 @@ import csv
 import dataclasses
 import json
 import math
+import os
+import socket
 import subprocess
 import sys
 import time
@@ -295,3 +297,44 @@ def test_ray_backend_runs_a_sweep_on_a_local_head(
     ]
     data = _no_nan((tmp_path / "study.json").read_text())
     assert len(data["runs"]) == 2
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port: int = probe.getsockname()[1]
+        return port
+
+
+@pytest.mark.slow
+def test_ray_backend_joins_a_running_head_on_loopback(tmp_path: Path) -> None:
+    """`navstack reproduce --address 127.0.0.1:PORT` joins a head started with `ray
+    start`, as a user would start one (Ray would otherwise rewrite the address to the
+    host's routable one, where a loopback head is not, and wait for it forever)."""
+    pytest.importorskip("ray")
+    ray_cli = str(Path(sys.executable).parent / "ray")
+    quiet = {"RAY_USAGE_STATS_ENABLED": "0", "RAY_worker_niceness": "0"}
+    driver_env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")} | quiet
+    head_env = driver_env | {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # its sockets on loopback
+    # `ray start --head` refuses to start without a token; the driver reads the same file.
+    subprocess.run([ray_cli, "get-auth-token", "--generate"], check=True, capture_output=True)
+    port = _free_tcp_port()
+    head = [
+        ray_cli, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}",
+        "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats",
+    ]  # fmt: skip
+    subprocess.run(head, check=True, capture_output=True, env=head_env, timeout=120)
+    try:
+        study = [
+            sys.executable, "-m", "navstack", "reproduce", "--robots", "terrestrial",
+            "--etas", "2", "--seeds", "1", "--budget", "tiny", "--backend", "ray",
+            "--address", f"127.0.0.1:{port}", "--no-progress", "--out", str(tmp_path),
+        ]  # fmt: skip
+        done = subprocess.run(study, capture_output=True, text=True, env=driver_env, timeout=180)
+        output = done.stdout + done.stderr
+        assert done.returncode == 0, output
+        assert f"Connecting to existing Ray cluster at address: 127.0.0.1:{port}" in output
+        assert "1 run trained and evaluated, 0 already finished, 0 failed" in output
+        assert len(_no_nan((tmp_path / "study.json").read_text())["runs"]) == 1
+    finally:
+        subprocess.run([ray_cli, "stop", "--force"], capture_output=True, timeout=60)
