@@ -199,7 +199,7 @@ def run_scenario(
     scenario: Scenario,
     work_dir: Path,
     *,
-    instance: int = 0,
+    instance: int | None = None,
     gcs_port: int | None = None,
     offboard_port: int | None = None,
     tlog: Path | None = None,

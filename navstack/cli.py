@@ -188,10 +188,9 @@ def _mission_test(args: argparse.Namespace) -> int:
         print(f"navstack mission-test: {exc}", file=sys.stderr)
         return 2
     results = []
-    for instance, scenario in enumerate(scenarios):
+    for scenario in scenarios:
         print(f"--- {scenario.name}")
-        work = args.out / scenario.name
-        results.append(run_scenario(scenario, work, instance=instance))
+        results.append(run_scenario(scenario, args.out / scenario.name))
     print("---")
     for result in results:
         print(result.line())

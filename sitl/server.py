@@ -115,8 +115,18 @@ class UdpLink(_Link):
         super().__init__(endpoint.name, sysid, tlog)
         self.endpoint = endpoint
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind(endpoint.local)
+        # No SO_REUSEADDR: on UDP it lets a second SITL of the same instance share the
+        # port, and the two vehicles then answer each other's peers.
+        try:
+            self.sock.bind(endpoint.local)
+        except OSError as exc:
+            self.sock.close()
+            host, port = endpoint.local
+            raise OSError(
+                exc.errno,
+                f"cannot bind the {endpoint.name} link to UDP {host}:{port}: {exc.strerror}"
+                " (another SITL of the same --instance?)",
+            ) from exc
         self.sock.setblocking(False)
         self.remote = endpoint.remote
 
@@ -387,16 +397,19 @@ def run_sitl(args: Any) -> int:
         api = endpoints[1]
         endpoints[1] = UdpEndpoint(api.name, api.local, (api.remote[0], args.offboard_port))
     key = load_key(args.signing_key) if args.signing_key else None
-    server = SitlServer(
-        vehicle,
-        instance=args.instance,
-        endpoints=endpoints,
-        tcp_port=args.tcp_port,
-        speedup=args.speedup,
-        signing_key=key,
-        tlog=args.tlog,
-        ground_truth=args.ground_truth,
-    )
+    try:
+        server = SitlServer(
+            vehicle,
+            instance=args.instance,
+            endpoints=endpoints,
+            tcp_port=args.tcp_port,
+            speedup=args.speedup,
+            signing_key=key,
+            tlog=args.tlog,
+            ground_truth=args.ground_truth,
+        )
+    except OSError as exc:
+        raise SystemExit(f"navstack sitl: {exc.strerror or exc}") from None
     stop = False
 
     def request_stop(*_: object) -> None:
