@@ -31,6 +31,7 @@ flight (:data:`EXIT_FAILSAFE`). Ctrl-C lands the copter or holds the rover befor
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -348,6 +349,10 @@ class OffboardController:
         return True
 
     def _fly_to(self, goal: Array, report: FlightReport) -> GoalResult:
+        # Everything allocated so far (torch, the policy, earlier goals' records) leaves
+        # the collector's view: a full collection over it takes 0.1-0.3 s here, 1-3 s of
+        # vehicle time at 10x, and would stall the setpoints past COM_OF_LOSS_T.
+        gc.freeze()
         link, spec = self.link, self.spec
         period_ms = spec.control_period_s * 1e3
         previous = np.zeros(spec.action_dim)
