@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import random
+import socket
 import struct
 import time
 from collections import Counter
@@ -529,6 +530,10 @@ def test_fuzz_100k_frames_while_hovering(tmp_path: Path) -> None:
         }
         vehicle_ports = (18570 + sitl.instance, 14580 + sitl.instance)
         drops_before = [udp_queue(port) for port in vehicle_ports]
+        # This process sends the fuzz and reads the telemetry: on a busy machine its own
+        # receive buffer may overflow, which says nothing about the vehicle.
+        gcs.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        gcs_before = udp_queue(sitl.gcs_port)
 
         peers = (gcs, api)
         heartbeats: list[object] = []
@@ -592,6 +597,8 @@ def test_fuzz_100k_frames_while_hovering(tmp_path: Path) -> None:
         final_probe = gcs.set_mode(6)
         sim_s = (gcs.time_boot_ms - sim_started) / 1e3
         drops_after = [udp_queue(port) for port in vehicle_ports]
+        gcs_after = udp_queue(sitl.gcs_port)
+        gcs_dropped = gcs_after[1] - gcs_before[1] if gcs_before and gcs_after else 0
 
         # The process lives, streams, and hovers where it was, in HOLD and armed.
         assert sitl.process.poll() is None, sitl.output()[-3000:]
@@ -633,7 +640,11 @@ def test_fuzz_100k_frames_while_hovering(tmp_path: Path) -> None:
             f"fuzz: parsed locally: {reached} valid frames reach the services, {dict(decoded)}; "
             f"{left_out} datagrams left out (garbage that decoded by chance)"
         )
-        print(f"fuzz: vehicle sockets (rx_queue, drops) before {drops_before}, after {drops_after}")
+        print(
+            f"fuzz: vehicle sockets (rx_queue, drops) before {drops_before}, after "
+            f"{drops_after}; datagrams the ground-station peer's full socket dropped: "
+            f"{gcs_dropped}"
+        )
         print(
             f"fuzz: {absurd_commands} absurd commands reached it; ACKs "
             f"{ {names[k]: v for k, v in absurd_acks.items()} }; "
@@ -662,7 +673,7 @@ def test_fuzz_100k_frames_while_hovering(tmp_path: Path) -> None:
         assert after == params_before
         assert mission_count == 0
         assert sim_s >= SIM_SPAN_S
-        assert len(heartbeats) >= sim_s - 1
+        assert len(heartbeats) >= sim_s - 1 - gcs_dropped
         # Still hovering where it was: HOLD alone wanders up to ~0.7 m (truth) in 10 s of
         # sim time here, with no fuzz at all, as the estimate it follows wanders.
         assert worst_truth < 1.0 and truth_drift < 1.0
