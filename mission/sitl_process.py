@@ -36,7 +36,7 @@ def _udp_port_free(port: int) -> bool:
 def free_instance(start: int = 0) -> int:
     """The lowest PX4 instance number from ``start`` whose local UDP ports
     (:func:`sitl.server.px4_endpoints`) nobody holds now."""
-    from sitl.server import px4_endpoints
+    from sitl.server import px4_endpoints  # here: importing the simulator takes ~1 s
 
     instance = start
     while not all(_udp_port_free(e.local[1]) for e in px4_endpoints(instance)):
@@ -73,7 +73,9 @@ def _listening(process: subprocess.Popen[str], log: Path) -> bool:
     deadline = time.monotonic() + START_TIMEOUT_S
     while "offboard API" not in log.read_text():
         if process.poll() is not None:
-            if "another SITL of the same --instance" in log.read_text():
+            from sitl.server import PORT_TAKEN_HINT
+
+            if PORT_TAKEN_HINT in log.read_text():
                 return False
             raise RuntimeError(f"navstack sitl exited:\n{log.read_text()}")
         if time.monotonic() > deadline:

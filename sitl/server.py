@@ -49,6 +49,10 @@ STEPS_PER_TICK = 5
 MAX_DATAGRAM = 65_535
 
 
+PORT_TAKEN_HINT = "another SITL of the same --instance?"
+"""Ends the message of a SITL whose ports are taken (those who start SITLs look for it)."""
+
+
 @dataclass(frozen=True)
 class UdpEndpoint:
     """One UDP link: the local address the vehicle binds and where it sends by default."""
@@ -125,7 +129,7 @@ class UdpLink(_Link):
             raise OSError(
                 exc.errno,
                 f"cannot bind the {endpoint.name} link to UDP {host}:{port}: {exc.strerror}"
-                " (another SITL of the same --instance?)",
+                f" ({PORT_TAKEN_HINT})",
             ) from exc
         self.sock.setblocking(False)
         self.remote = endpoint.remote
