@@ -19,6 +19,9 @@ count), while with several it also counts the threads' spinning. Variants:
   cycling, one seed each) in one batched update; the rate is K × batched steps/s, the
   aggregate learning steps/s of the K agents (and, ``with env``, their env steps/s).
 
+Ours runs in both matmul precisions (``TD3Config.hidden_matmul``): ``ours`` in fp32 as
+SB3 does, ``ours bf16`` with the hidden-to-hidden layers' products in bf16.
+
     python bench/td3_speed.py [--seconds S] [--threads 1 2] [--hidden 256 256]
                               [--batch 256] [--agents 3] [--rounds 10] [--no-env]
 """
@@ -26,11 +29,13 @@ count), while with several it also counts the threads' spinning. Variants:
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import platform
 import statistics
 import time
 from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import stable_baselines3
@@ -38,6 +43,7 @@ import torch
 from stable_baselines3 import TD3 as SB3TD3
 
 import policy  # noqa: F401 (registers the envs)
+from policy.precision import HIDDEN_MATMULS
 from policy.td3 import TD3, TD3Batch, TD3Config
 
 ENV_ID = "navstack/AerialNav-v0"
@@ -55,7 +61,9 @@ def cpu_name() -> str:
     return platform.processor() or "unknown CPU"
 
 
-def our_config(args: argparse.Namespace, seed: int = 0, policy_delay: int = 2) -> TD3Config:
+def our_config(
+    args: argparse.Namespace, seed: int = 0, policy_delay: int = 2, hidden_matmul: str = "float32"
+) -> TD3Config:
     return TD3Config(
         hidden_sizes=tuple(args.hidden),
         batch_size=args.batch,
@@ -64,6 +72,7 @@ def our_config(args: argparse.Namespace, seed: int = 0, policy_delay: int = 2) -
         learning_starts=args.warmup,
         policy_delay=policy_delay,
         seed=seed,
+        hidden_matmul=hidden_matmul,
     )
 
 
@@ -98,7 +107,7 @@ def race(
 def report(title: str, rates: dict[str, list[tuple[float, float]]], unit: str) -> None:
     print(f"  {title} [{unit}: per wall-clock second | per process CPU second]")
     for name, values in rates.items():
-        line = f"    {name:<11}"
+        line = f"    {name:<13}"
         for clock in (0, 1):
             mine = [v[clock] for v in values]
             line += f" {statistics.median(mine):6.0f}"
@@ -126,9 +135,21 @@ def main() -> None:
     parser.add_argument("--no-env", action="store_true", help="skip the variants with env steps")
     args = parser.parse_args()
 
-    env = gym.make(ENV_ID)
-    ours = TD3(env.observation_space, env.action_space, our_config(args))
-    ours.learn(env, args.warmup, seed=0)
+    # Our learner in each matmul precision, alone and as K agents in one batched update.
+    solo: dict[str, tuple[TD3, gym.Env[Any, Any]]] = {}
+    batched: dict[str, tuple[TD3Batch, list[gym.Env[Any, Any]]]] = {}
+    for precision in HIDDEN_MATMULS:
+        env = gym.make(ENV_ID)
+        agent = TD3(env.observation_space, env.action_space, our_config(args, 0, 2, precision))
+        agent.learn(env, args.warmup, seed=0)
+        solo[precision] = agent, env
+        envs = [gym.make(ENV_ID) for _ in range(args.agents)]
+        configs = [
+            our_config(args, k, DELAYS[k % len(DELAYS)], precision) for k in range(args.agents)
+        ]
+        batch = TD3Batch.create(env.observation_space, env.action_space, configs)
+        batch.learn(envs, args.warmup, seeds=list(range(args.agents)))
+        batched[precision] = batch, envs
     sb3_env = gym.make(ENV_ID)
     sb3 = SB3TD3(
         "MlpPolicy",
@@ -145,12 +166,6 @@ def main() -> None:
         verbose=0,
     )
     sb3.learn(args.warmup)
-    envs = [gym.make(ENV_ID) for _ in range(args.agents)]
-    configs = [
-        our_config(args, seed=k, policy_delay=DELAYS[k % len(DELAYS)]) for k in range(args.agents)
-    ]
-    batch = TD3Batch.create(env.observation_space, env.action_space, configs)
-    batch.learn(envs, args.warmup, seeds=list(range(args.agents)))
 
     n = args.chunk
     k = args.agents
@@ -165,30 +180,23 @@ def main() -> None:
         f"{args.seconds:.0f} s per contestant and variant; medians (and the rounds' range "
         "of the ratio)"
     )
-    delays = ", ".join(str(c.policy_delay) for c in configs)
-    variants: list[tuple[str, dict[str, tuple[Callable[[], object], int]], str]] = [
-        (
-            "updates (learning steps alone)",
-            {
-                "ours": (lambda: ours.update(n), n),
-                "SB3": (lambda: sb3.train(gradient_steps=n, batch_size=args.batch), n),
-                f"ours K={k}": (lambda: batch.update(n), k * n),
-            },
-            "learning steps/s",
-        )
-    ]
+    delays = ", ".join(str(DELAYS[j % len(DELAYS)]) for j in range(k))
+    m = 5 * n
+    updates: dict[str, tuple[Callable[[], object], int]] = {}
+    with_env: dict[str, tuple[Callable[[], object], int]] = {}
+    for precision, name in (("float32", "ours"), ("bfloat16", "ours bf16")):
+        agent, env = solo[precision]
+        batch, envs = batched[precision]
+        updates[name] = (functools.partial(agent.update, n), n)
+        updates[f"{name} K={k}"] = (functools.partial(batch.update, n), k * n)
+        with_env[name] = (functools.partial(agent.learn, env, m), m)
+        with_env[f"{name} K={k}"] = (functools.partial(batch.learn, envs, m), k * m)
+    updates["SB3"] = (lambda: sb3.train(gradient_steps=n, batch_size=args.batch), n)
+    with_env["SB3"] = (lambda: sb3.learn(m, reset_num_timesteps=False), m)
+    variants = [("updates (learning steps alone)", updates, "learning steps/s")]
     if not args.no_env:
-        m = 5 * n
         variants.append(
-            (
-                "with env (act, env step, store, learn)",
-                {
-                    "ours": (lambda: ours.learn(env, m), m),
-                    "SB3": (lambda: sb3.learn(m, reset_num_timesteps=False), m),
-                    f"ours K={k}": (lambda: batch.learn(envs, m), k * m),
-                },
-                "env+learning steps/s",
-            )
+            ("with env (act, env step, store, learn)", with_env, "env+learning steps/s")
         )
     for threads in args.threads:
         print(f"threads: {threads} (torch.set_num_threads, both learners)")

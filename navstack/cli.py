@@ -11,6 +11,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from policy.precision import HIDDEN_MATMULS
 from sitl.world import WorldError, load_world, world_names
 
 Handler = Callable[[argparse.Namespace], int]
@@ -109,6 +110,7 @@ def _train(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         threads=args.threads,
         envs=args.envs,
+        overrides={} if args.hidden_matmul == "float32" else {"hidden_matmul": args.hidden_matmul},
     )
     out = args.resume or args.out
     result = train(settings, out, resume=args.resume is not None, command=_command_line())
@@ -286,6 +288,11 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--preset", help="TD3 preset (default: the robot's)")
     train.add_argument("--checkpoint-every", type=int, default=25, help="episodes")
     train.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    train.add_argument(
+        "--hidden-matmul", choices=HIDDEN_MATMULS, default="float32",
+        help="hidden layers' matmul operands in the learning step (bfloat16: faster, "
+        "docs/policy.md)",
+    )  # fmt: skip
     train.add_argument(
         "--envs", type=int, default=1,
         help="fast envs stepped together per run (default 1, the paper's protocol)",

@@ -70,6 +70,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from policy.envs import FIDELITIES, Fidelity
+from policy.precision import HIDDEN_MATMULS
 from policy.stats import bootstrap_ci, iqm, wilson_interval
 
 if TYPE_CHECKING:
@@ -227,6 +228,7 @@ class StudyConfig:
     budget: Budget = "paper"
     fidelity: Fidelity = "fast"
     worlds: WorldsMode = "paper"
+    hidden_matmul: str = "float32"
 
     def __post_init__(self) -> None:
         if not self.robots or any(r not in TASKS for r in self.robots):
@@ -241,10 +243,17 @@ class StudyConfig:
             raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
         if self.worlds not in ("paper", "procedural"):
             raise ValueError(f"worlds must be paper or procedural, got {self.worlds!r}")
+        if self.hidden_matmul not in HIDDEN_MATMULS:
+            raise ValueError(f"hidden_matmul must be one of {HIDDEN_MATMULS}")
 
     def fingerprint(self) -> dict[str, Any]:
         """What every run of one study directory must share."""
-        return {"budget": self.budget, "fidelity": self.fidelity, "worlds": self.worlds}
+        return {
+            "budget": self.budget,
+            "fidelity": self.fidelity,
+            "worlds": self.worlds,
+            "hidden_matmul": self.hidden_matmul,
+        }
 
     def eval_episodes(self) -> int:
         return EVAL_EPISODES[self.budget]
@@ -265,6 +274,14 @@ def _procedural_file(out_dir: Path, robot: Robot, seed: int) -> Path:
         tmp.write_text(procedural_world(seed, robot).to_toml())
         tmp.replace(path)
     return path
+
+
+def _overrides(config: StudyConfig, robot: Robot) -> dict[str, Any]:
+    """The TD3 overrides of a run: its budget's, and the matmul precision if not fp32."""
+    overrides = dict(BUDGET_OVERRIDES[config.budget][robot])
+    if config.hidden_matmul != "float32":
+        overrides["hidden_matmul"] = config.hidden_matmul
+    return overrides
 
 
 def plan_runs(config: StudyConfig, out_dir: Path, command: str = "") -> list[RunSpec]:
@@ -305,7 +322,7 @@ def plan_runs(config: StudyConfig, out_dir: Path, command: str = "") -> list[Run
                     episodes=BUDGET_EPISODES[config.budget][robot],
                     world=world,
                     fidelity=config.fidelity,
-                    overrides=dict(BUDGET_OVERRIDES[config.budget][robot]),
+                    overrides=_overrides(config, robot),
                     checkpoint_every=CHECKPOINT_EVERY[config.budget],
                     threads=1,
                 )
@@ -601,7 +618,8 @@ def _check_config(out_dir: Path, config: StudyConfig) -> None:
     path = out_dir / CONFIG_NAME
     mine = config.fingerprint()
     if path.exists():
-        saved = json.loads(path.read_text())
+        # Studies from before the precision option ran in fp32.
+        saved = {"hidden_matmul": "float32", **json.loads(path.read_text())}
         if saved != mine:
             raise ValueError(
                 f"{out_dir} holds a study with {saved}; this one has {mine}: use another --out"
@@ -1115,7 +1133,8 @@ def _report_markdown(
         ),
         "",
         f"- robots {', '.join(config.robots)}; η {', '.join(map(str, config.etas))}; "
-        f"{_count(config.seeds, 'seed')} (0–{config.seeds - 1}); {config.fidelity} fidelity",
+        f"{_count(config.seeds, 'seed')} (0–{config.seeds - 1}); {config.fidelity} fidelity; "
+        f"hidden layers' learning-step matmuls in {config.hidden_matmul}",
         f"- budget `{config.budget}`: {episodes} training episodes per run"
         + (f"; TD3 overrides: {_overrides_text(config)}" if config.budget != "paper" else ""),
         f"- evaluation: {config.eval_episodes()} fixed episodes per actor and condition "
@@ -1239,6 +1258,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--jobs", type=_positive, help="runs at once (default: one per core / Ray's CPUs)"
     )
+    parser.add_argument(
+        "--hidden-matmul",
+        choices=HIDDEN_MATMULS,
+        default="float32",
+        help="hidden layers' matmul operands in the learning step (bfloat16: faster)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--out", type=Path, required=True, help="study directory (re-run to resume it)"
@@ -1268,6 +1293,7 @@ def run_from_args(args: argparse.Namespace, *, command: str | None = None) -> in
             budget=args.budget,
             fidelity=args.fidelity,
             worlds=args.worlds,
+            hidden_matmul=args.hidden_matmul,
         )
         result = run_study(
             config,

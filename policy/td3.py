@@ -55,9 +55,15 @@ step only). What is left is mostly fp32 matrix products (about 12 of 256×256×2
 keep their parameters as views of the step's storage, and a test checks the step against
 autograd and ``torch.optim.Adam``. :class:`TD3Batch` runs K agents' steps in the same
 matmuls, which amortises the remaining per-operation cost; with delays η that divide
-each other (2, 4, 8) only the members due compute an actor step. bf16 matmuls (AMX) are
-five times faster on their own, but the CPU kernels write bf16 results only, which would
-round the critics' activations and Q values to 8 bits of mantissa: not used.
+each other (2, 4, 8) only the members due compute an actor step. The critics' one-column
+output layer is computed as its transpose (the batched CPU kernels are slow for skinny
+products). ``hidden_matmul='bfloat16'`` (off by default) gives the products of the
+hidden-to-hidden layers, nearly all of a step's arithmetic, bf16 operands: the CPU kernels
+(AVX-512 bf16 or AMX) accumulate in fp32 and round each result to bf16, about twice the
+fp32 rate here. The weights, Adam, the first and last layers (observations in, Q values and
+actions out) and the losses stay fp32, so only hidden activations and their gradients are
+rounded, to 8 significant bits, as in bf16 mixed-precision training (docs/policy.md has
+its speed and a learning comparison).
 
 Threads are left to the caller (``torch.set_num_threads`` before training); one thread
 leaves the other core to a simulator running beside the learner. ``bench/td3_speed.py``
@@ -91,6 +97,7 @@ from torch import Tensor, nn
 from torch.nn import functional
 
 from autopilot.params import check_params, param
+from policy.precision import HIDDEN_MATMULS
 from policy.replay import Batch, ReplayBuffer
 from sitl.seeding import rng_stream
 
@@ -168,6 +175,13 @@ class TD3Config:
         (256, 256), unit="", min=1, doc="Hidden layer widths of actor and critics (ReLU)."
     )
     loss: str = param("mse", unit="", doc="Critic loss: 'mse' or 'huber' (δ = 1).")
+    hidden_matmul: str = param(
+        "float32",
+        unit="",
+        doc="Operands of the hidden-to-hidden layers' matmuls in the learning step: "
+        "'float32', or 'bfloat16' (fp32 accumulation, each product rounded to bf16; "
+        "weights, Adam, the other layers and the losses stay fp32).",
+    )
     terminal_on_timeout: bool = param(
         False, unit="", doc="Store time-limit truncations as terminal (no bootstrap)."
     )
@@ -182,6 +196,8 @@ class TD3Config:
             )
         if self.loss not in LOSSES:
             raise ValueError(f"loss {self.loss!r}: not one of {LOSSES}")
+        if self.hidden_matmul not in HIDDEN_MATMULS:
+            raise ValueError(f"hidden_matmul {self.hidden_matmul!r}: not one of {HIDDEN_MATMULS}")
         if not self.hidden_sizes:
             raise ValueError("hidden_sizes: at least one hidden layer")
         if self.exploration_sigma_final is not None and self.exploration_sigma_decay_steps < 1:
@@ -599,17 +615,18 @@ class _Stack:
         for k, generator in enumerate(smoothing):
             torch.randn(ws.noise.shape[1:], generator=generator, out=ws.noise[k])
         ws.noise.mul_(hyper.policy_noise).clamp_(-hyper.noise_clip, hyper.noise_clip)
-        next_actions = _actor_forward(self.actor_target_layers, batch.next_obs, ws.actor_out)
+        bf16 = ws.bf16 if hyper.hidden_matmul == "bfloat16" else None
+        next_actions = _actor_forward(self.actor_target_layers, batch.next_obs, ws.actor_out, bf16)
         next_actions.add_(ws.noise).clamp_(-1.0, 1.0)
         ws.critic_in[..., :obs_dim].copy_(batch.next_obs[:, None])
         ws.critic_in[..., obs_dim:].copy_(next_actions[:, None])
-        next_q = _critic_forward(self.critic_target_layers, ws.critic_in_heads, ws.critic_out)
+        next_q = _critic_forward(self.critic_target_layers, ws.critic_in_heads, ws.critic_out, bf16)
         y = torch.amin(next_q.view(K, 2, B), dim=1, out=ws.target)
         y.mul_(1.0 - batch.dones).mul_(hyper.gamma).add_(batch.rewards)
 
         # Critics: one gradient step on Σ_i mean_batch ℓ(Q_θi(s, a), y).
         ws.critic_in.copy_(obs_actions[:, None])
-        q = _critic_forward(self.critic_layers, ws.critic_in_heads, ws.critic_out)
+        q = _critic_forward(self.critic_layers, ws.critic_in_heads, ws.critic_out, bf16)
         error = torch.sub(q.view(K, 2, B), y[:, None], out=ws.critic_error)
         critic_loss = None
         if report:
@@ -629,6 +646,7 @@ class _Stack:
             ws.critic_out,
             error.view(2 * K, B, 1),
             ws.critic_grad_in,
+            bf16,
         )
         _adam(self._adam_lists("critic", (True,) * K), hyper.critic_adam)
 
@@ -647,24 +665,31 @@ class _Stack:
         member's actor loss −mean Q_θ1(s, μ_φ(s)), ``(K,)``."""
         B, obs_dim = obs.shape[1:]
         ws = self.workspace(B, obs_dim)
-        actions = _actor_forward(self.actor_layers, obs, ws.actor_out)
+        bf16 = ws.bf16 if hyper.hidden_matmul == "bfloat16" else None
+        actions = _actor_forward(self.actor_layers, obs, ws.actor_out, bf16)
         ws.actor_in[..., :obs_dim].copy_(obs)
         ws.actor_in[..., obs_dim:].copy_(actions)
-        q1 = _critic_forward(self.q1_layers, ws.actor_in, ws.q1_out)
+        q1 = _critic_forward(self.q1_layers, ws.actor_in, ws.q1_out, bf16)
         actor_loss = q1.mean(dim=(1, 2)).neg_()
         # ∂(−mean Q_θ1)/∂a back through the critic's layers, to the action columns.
         grad = ws.q1_grad_out  # −1/B everywhere
-        for i in range(len(self.q1_layers) - 1, 0, -1):
+        n = len(self.q1_layers)
+        for i in range(n - 1, 0, -1):
             weight = self.q1_layers[i][0]
-            grad = _relu_backward_(
-                torch.bmm(grad, weight.transpose(1, 2), out=ws.q1_grad_in[i]), ws.q1_out[i - 1]
-            )
+            grad = _bmm(grad, weight.transpose(1, 2), ws.q1_grad_in[i], bf16=_hidden(i, n, bf16))
+            grad = _relu_backward_(grad, ws.q1_out[i - 1])
         grad_actions = torch.bmm(
             grad, self.q1_layers[0][0][:, obs_dim:].transpose(1, 2), out=ws.q1_grad_in[0]
         )
         grad = torch.ops.aten.tanh_backward(grad_actions, actions)  # through μ's tanh
         _actor_backward(
-            self.actor_layers, self.actor_grad_layers, obs, ws.actor_out, grad, ws.actor_grad_in
+            self.actor_layers,
+            self.actor_grad_layers,
+            obs,
+            ws.actor_out,
+            grad,
+            ws.actor_grad_in,
+            bf16,
         )
         _adam(self._adam_lists("actor", due), hyper.actor_adam)
         # Soft updates of the target actor and target critics.
@@ -749,21 +774,99 @@ class _Workspace:
         self.q1_grad_in = [new((K, B, n)) for n in critic_sizes]
         self.q1_grad_in[0] = new((K, B, critic_sizes[0] - obs_dim))
         self.q1_grad_out = new((K, B, 1)).fill_(-1.0 / B)
+        self.bf16 = _Bf16Operands()
 
 
-def _actor_forward(layers: list[tuple[Tensor, Tensor]], x: Tensor, outs: list[Tensor]) -> Tensor:
+class _Bf16Operands:
+    """bf16 operands for the matmuls of the hidden-to-hidden layers
+    (``TD3Config.hidden_matmul == 'bfloat16'``), where nearly all of a step's arithmetic is.
+
+    A product casts its operands into buffers of their shape and strides (the cast of a
+    transposed view stays a plain copy), multiplies them (the CPU kernel accumulates in
+    fp32 and rounds the result to bf16) and widens the result into its fp32 output before
+    the next product starts: one buffer per (role, shape, strides) serves every product.
+    """
+
+    def __init__(self) -> None:
+        self._buffers: dict[tuple[int, torch.Size, tuple[int, ...]], Tensor] = {}
+
+    def _buffer(self, role: int, like: Tensor) -> Tensor:
+        key = (role, like.shape, like.stride())
+        buffer = self._buffers.get(key)
+        if buffer is None:
+            buffer = torch.empty_strided(
+                like.shape, like.stride(), dtype=torch.bfloat16, device=like.device
+            )
+            self._buffers[key] = buffer
+        return buffer
+
+    def bmm(self, a: Tensor, b: Tensor, out: Tensor, bias: Tensor | None) -> Tensor:
+        """``out ← a @ b (+ bias)`` with the product in bf16."""
+        product = torch.bmm(
+            self._buffer(0, a).copy_(a), self._buffer(1, b).copy_(b), out=self._buffer(2, out)
+        )
+        out.copy_(product)
+        # The bias in fp32, after widening: a mixed bf16 + fp32 sum is a slow kernel.
+        return out if bias is None else out.add_(bias)
+
+
+def _bmm(
+    a: Tensor, b: Tensor, out: Tensor, bias: Tensor | None = None, bf16: _Bf16Operands | None = None
+) -> Tensor:
+    """``out ← a @ b (+ bias)``: in fp32, or with bf16 operands when ``bf16`` is given.
+
+    The critics' one-column output layer makes skinny products, for which the CPU's
+    batched kernels are several times slower than for their transposes (an eighth of the
+    rate, measured): an outer product (inner size 1) is a broadcast multiplication, and a
+    one-column product is computed as its transpose (the same memory for one column).
+    """
+    if bf16 is not None:
+        return bf16.bmm(a, b, out, bias)
+    if a.shape[2] == 1 and bias is None:
+        return torch.mul(a, b, out=out)
+    if b.shape[2] == 1:
+        rows = out.view(out.shape[0], 1, out.shape[1])
+        a, b = b.transpose(1, 2), a.transpose(1, 2)
+        if bias is None:
+            torch.bmm(a, b, out=rows)
+        else:
+            torch.baddbmm(bias, a, b, out=rows)
+        return out
+    if bias is None:
+        return torch.bmm(a, b, out=out)
+    return torch.baddbmm(bias, a, b, out=out)
+
+
+def _hidden(i: int, layers: int, bf16: _Bf16Operands | None) -> _Bf16Operands | None:
+    """``bf16`` for layer ``i`` of ``layers`` if both its input and output are hidden."""
+    return bf16 if 0 < i < layers - 1 else None
+
+
+def _actor_forward(
+    layers: list[tuple[Tensor, Tensor]],
+    x: Tensor,
+    outs: list[Tensor],
+    bf16: _Bf16Operands | None = None,
+) -> Tensor:
     """μ of every member, ``(K, B, action_dim)``; layer outputs into ``outs``."""
+    n = len(layers)
     for i, (weight, bias) in enumerate(layers):
-        x = torch.baddbmm(bias, x, weight, out=outs[i])
-        x = x.relu_() if i < len(layers) - 1 else x.tanh_()
+        x = _bmm(x, weight, outs[i], bias, _hidden(i, n, bf16))
+        x = x.relu_() if i < n - 1 else x.tanh_()
     return x
 
 
-def _critic_forward(layers: list[tuple[Tensor, Tensor]], x: Tensor, outs: list[Tensor]) -> Tensor:
+def _critic_forward(
+    layers: list[tuple[Tensor, Tensor]],
+    x: Tensor,
+    outs: list[Tensor],
+    bf16: _Bf16Operands | None = None,
+) -> Tensor:
     """Q of every head, ``(heads, B, 1)``; layer outputs into ``outs``."""
+    n = len(layers)
     for i, (weight, bias) in enumerate(layers):
-        x = torch.baddbmm(bias, x, weight, out=outs[i])
-        if i < len(layers) - 1:
+        x = _bmm(x, weight, outs[i], bias, _hidden(i, n, bf16))
+        if i < n - 1:
             x = x.relu_()
     return x
 
@@ -775,15 +878,18 @@ def _critic_backward(
     outs: list[Tensor],
     grad: Tensor,
     grad_ins: list[Tensor],
+    bf16: _Bf16Operands | None = None,
 ) -> None:
     """Weight and bias gradients of the critic heads (``(in, out)`` weights) into
     ``grads``, from ``grad`` = ∂loss/∂Q ``(heads, B, 1)``."""
-    for i in range(len(layers) - 1, -1, -1):
+    n = len(layers)
+    for i in range(n - 1, -1, -1):
         inputs = outs[i - 1] if i > 0 else x
-        torch.bmm(inputs.transpose(1, 2), grad, out=grads[i][0])
+        low = _hidden(i, n, bf16)
+        _bmm(inputs.transpose(1, 2), grad, grads[i][0], bf16=low)
         torch.sum(grad, dim=1, keepdim=True, out=grads[i][1])
         if i > 0:
-            grad = torch.bmm(grad, layers[i][0].transpose(1, 2), out=grad_ins[i])
+            grad = _bmm(grad, layers[i][0].transpose(1, 2), grad_ins[i], bf16=low)
             grad = _relu_backward_(grad, inputs)
 
 
@@ -794,15 +900,18 @@ def _actor_backward(
     outs: list[Tensor],
     grad: Tensor,
     grad_ins: list[Tensor],
+    bf16: _Bf16Operands | None = None,
 ) -> None:
     """Weight and bias gradients of the actors (``(out, in)`` weights) into ``grads``, from
     ``grad`` = ∂loss/∂(pre-tanh output) ``(K, B, action_dim)``."""
-    for i in range(len(layers) - 1, -1, -1):
+    n = len(layers)
+    for i in range(n - 1, -1, -1):
         inputs = outs[i - 1] if i > 0 else x
-        torch.bmm(grad.transpose(1, 2), inputs, out=grads[i][0])
+        low = _hidden(i, n, bf16)
+        _bmm(grad.transpose(1, 2), inputs, grads[i][0], bf16=low)
         torch.sum(grad, dim=1, out=grads[i][1])
         if i > 0:
-            grad = torch.bmm(grad, layers[i][0].transpose(1, 2), out=grad_ins[i])
+            grad = _bmm(grad, layers[i][0].transpose(1, 2), grad_ins[i], bf16=low)
             grad = _relu_backward_(grad, inputs)
 
 
@@ -824,6 +933,7 @@ class _Hyper:
     policy_noise: float
     noise_clip: float
     loss: str
+    hidden_matmul: str
     actor_adam: _AdamHyper
     critic_adam: _AdamHyper
 
@@ -836,6 +946,7 @@ class _Hyper:
             c.policy_noise,
             c.noise_clip,
             c.loss,
+            c.hidden_matmul,
             _adam_hyper(agent.actor_optimizer),
             _adam_hyper(agent.critic_optimizer),
         )

@@ -17,6 +17,7 @@ from torch import Tensor
 from torch.nn import functional
 
 from autopilot.params import ParamError
+from policy.precision import HIDDEN_MATMULS
 from policy.presets import PRESETS, preset
 from policy.td3 import TD3, Actor, OrnsteinUhlenbeckNoise, TD3Batch, TD3Config
 
@@ -560,6 +561,36 @@ def test_the_learning_step_is_the_autograd_step(
     assert (fast.learning_steps, fast.actor_updates) == (2 * eta + 1, (2 * eta + 1) // eta)
 
 
+def test_bf16_hidden_matmuls_round_only_the_hidden_to_hidden_layers() -> None:
+    # One hidden layer has no hidden-to-hidden product: bf16 changes nothing, bitwise.
+    single = [agent(hidden_sizes=(16,), hidden_matmul=m, seed=3) for m in HIDDEN_MATMULS]
+    # Two: the bf16 step is the fp32 step up to bf16 rounding (8 significant bits).
+    double = [agent(hidden_sizes=(32, 32), hidden_matmul=m, seed=3) for m in HIDDEN_MATMULS]
+    for td3 in (*single, *double):
+        fill(td3)
+        td3.update(6)
+    for mine, theirs in zip(networks(single[0]), networks(single[1]), strict=True):
+        assert torch.equal(mine, theirs)
+    fp32, bf16 = (networks(td3) for td3 in double)
+    assert not all(torch.equal(a, b) for a, b in zip(fp32, bf16, strict=True))
+    batch = double[0].replay.sample()
+    obs_actions = torch.cat((batch.obs, batch.actions), 1)
+    q32, q16 = (td3.critic(obs_actions).detach() for td3 in double)
+    torch.testing.assert_close(q16, q32, rtol=0.0, atol=1e-2 * float(q32.abs().mean()))
+
+
+def test_a_bf16_learning_step_follows_the_autograd_step_to_bf16_rounding() -> None:
+    fast = agent(hidden_sizes=(32, 32), hidden_matmul="bfloat16", tau=0.1, seed=5)
+    reference = agent(hidden_sizes=(32, 32), tau=0.1, seed=5)
+    for optimizer in (reference.actor_optimizer, reference.critic_optimizer):
+        optimizer.state.clear()
+    fill(fast)
+    fill(reference)
+    for _ in range(5):  # same mini-batches (same replay seed); 2e-4 measured
+        expected_loss = reference_update(reference)
+        assert fast.update(1)["critic_loss"] == pytest.approx(expected_loss, rel=1e-3)
+
+
 # --- K agents in one batched update -------------------------------------------------------
 
 BATCH_DELAYS = (4, 2, 8, 2)  # not in η order: the batch sorts its stack
@@ -578,9 +609,11 @@ def solo_and_batch(**changes: Any) -> tuple[list[TD3], TD3Batch]:
     return solos, batch
 
 
-@pytest.mark.parametrize("loss", ["mse", "huber"])
-def test_each_batch_member_learns_exactly_as_the_solo_agent_of_its_config(loss: str) -> None:
-    solos, batch = solo_and_batch(loss=loss)
+@pytest.mark.parametrize(("loss", "hidden_matmul"), [("mse", "float32"), ("huber", "bfloat16")])
+def test_each_batch_member_learns_exactly_as_the_solo_agent_of_its_config(
+    loss: str, hidden_matmul: str
+) -> None:
+    solos, batch = solo_and_batch(loss=loss, hidden_matmul=hidden_matmul)
     for n in (5, 1, 4):
         batch_metrics = batch.update(n)
         for solo, metrics in zip(solos, batch_metrics, strict=True):
@@ -699,7 +732,8 @@ def evaluate(td3: TD3, episodes: int) -> float:
 
 
 @pytest.mark.slow
-def test_td3_swings_up_and_balances_pendulum() -> None:
+@pytest.mark.parametrize("hidden_matmul", HIDDEN_MATMULS)
+def test_td3_swings_up_and_balances_pendulum(hidden_matmul: str) -> None:
     # A random policy scores about −1200 and a policy that never swings up about −900;
     # better than −300 on average means swinging up and balancing from most starts.
     env = gym.make("Pendulum-v1")
@@ -713,6 +747,7 @@ def test_td3_swings_up_and_balances_pendulum() -> None:
         start_steps=1000,
         learning_starts=1000,
         seed=0,
+        hidden_matmul=hidden_matmul,
     )
     td3 = TD3(env.observation_space, env.action_space, config)
     before = evaluate(td3, 5)
