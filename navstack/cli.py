@@ -98,22 +98,28 @@ def _train(args: argparse.Namespace) -> int:
     episodes = args.episodes
     if episodes is None and args.steps is None:
         episodes = PAPER_EPISODES[args.robot]
-    settings = TrainSettings(
-        robot=args.robot,
-        eta=args.eta,
-        seed=args.seed,
-        episodes=episodes,
-        steps=args.steps,
-        world=args.world,
-        fidelity=args.fidelity,
-        preset=args.preset,
-        checkpoint_every=args.checkpoint_every,
-        threads=args.threads,
-        envs=args.envs,
-        overrides={} if args.hidden_matmul == "float32" else {"hidden_matmul": args.hidden_matmul},
-    )
     out = args.resume or args.out
-    result = train(settings, out, resume=args.resume is not None, command=_command_line())
+    try:
+        settings = TrainSettings(
+            robot=args.robot,
+            eta=args.eta,
+            seed=args.seed,
+            episodes=episodes,
+            steps=args.steps,
+            world=args.world,
+            fidelity=args.fidelity,
+            preset=args.preset,
+            checkpoint_every=args.checkpoint_every,
+            threads=args.threads,
+            envs=args.envs,
+            overrides={}
+            if args.hidden_matmul == "float32"
+            else {"hidden_matmul": args.hidden_matmul},
+        )
+        result = train(settings, out, resume=args.resume is not None, command=_command_line())
+    except ValueError as exc:  # bad settings, or a resume with other settings than the run's
+        print(f"navstack train: {exc}", file=sys.stderr)
+        return 2
     print(
         f"trained {result.episodes} episodes, {result.env_steps} env steps, "
         f"{result.learning_steps} learning steps in {result.wall_s:.0f} s "

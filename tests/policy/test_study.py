@@ -19,6 +19,7 @@ import pytest
 
 from policy.study import (
     CONDITIONS,
+    CONFIG_NAME,
     DONE_NAME,
     HELD_OUT_SEED_BASE,
     SELECTIONS,
@@ -164,8 +165,25 @@ def test_a_second_invocation_skips_finished_runs(tiny_study: Path) -> None:
     assert len(result.skipped) == len(markers)
     assert {p: p.stat().st_mtime_ns for p in markers} == before
     assert result.wall_s < 30  # no training, no evaluation: only the tables and figures
-    # Another budget in the same directory is refused, not mixed in.
+    # Another budget or matmul precision in the same directory is refused, not mixed in.
     assert run_from_args(_parse(["--budget", "quick", "--out", str(out)])) == 2
+    bf16 = _parse([*TINY_ARGS, "--hidden-matmul", "bfloat16", "--out", str(out)])
+    assert run_from_args(bf16) == 2
+    # A study directory from before the precision option is an fp32 one.
+    saved = json.loads((out / CONFIG_NAME).read_text())
+    (out / CONFIG_NAME).write_text(
+        json.dumps({k: v for k, v in saved.items() if k != "hidden_matmul"})
+    )
+    assert run_study(config, out, jobs=2, progress=False).ran == []
+
+
+def test_the_matmul_precision_reaches_every_run(tmp_path: Path) -> None:
+    config = StudyConfig(robots=ROBOTS, etas=ETAS, seeds=1, hidden_matmul="bfloat16")
+    specs = plan_runs(config, tmp_path)
+    assert {spec.settings.td3_config().hidden_matmul for spec in specs} == {"bfloat16"}
+    fp32 = plan_runs(dataclasses.replace(config, hidden_matmul="float32"), tmp_path)
+    assert {spec.settings.td3_config().hidden_matmul for spec in fp32} == {"float32"}
+    assert all("hidden_matmul" not in spec.settings.overrides for spec in fp32)
 
 
 def test_interrupted_runs_resume_or_restart(tmp_path: Path) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import time
 from pathlib import Path
 
@@ -193,6 +194,21 @@ def test_cli_train_eval_export(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert main(["export", "--policy", str(policy), "--out", str(tmp_path / "a.ts")]) == 0
     assert main(["eval", "--policy", str(tmp_path / "ev" / "eval.json")]) == 2
     assert "not a readable policy file" in capsys.readouterr().err
+
+
+def test_cli_train_records_the_matmul_precision_and_resumes_only_in_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    assert main(["train", "--robot", "terrestrial", "--eta", "2", "--episodes", "1",
+                 "--hidden-matmul", "bfloat16", "--out", str(out)]) == 0  # fmt: skip
+    record = json.loads((out / "settings.json").read_text())
+    assert record["td3"]["hidden_matmul"] == "bfloat16"
+    assert main(["train", "--robot", "terrestrial", "--eta", "2", "--episodes", "2",
+                 "--resume", str(out)]) == 2  # fmt: skip
+    assert "other settings than the run's: ['overrides']" in capsys.readouterr().err
+    assert main(["train", "--robot", "terrestrial", "--eta", "2", "--episodes", "2",
+                 "--hidden-matmul", "bfloat16", "--resume", str(out)]) == 0  # fmt: skip
 
 
 @pytest.mark.slow
