@@ -120,32 +120,42 @@ def test_rover_rides_out_a_lost_link(tmp_path: Path) -> None:
 
 def test_ctrl_c_holds_the_rover_and_exits_130(tmp_path: Path) -> None:
     """`navstack fly` interrupted mid-goal: the rover is left in HOLD, exit status 130."""
+    start = np.array([-1.8, -1.8])
     with running_sitl(
         tmp_path, "rover", "terrestrial-train", speedup="2", extra=["--start=-1.8,-1.8"]
     ) as sitl:
-        fly = subprocess.Popen(
-            [sys.executable, "-m", "navstack", "fly", "--connect", sitl.offboard_url,
-             "--policy", "terrestrial", "--goal=1.0,-1.8"],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
-        try:
-            assert fly.stdout is not None
-            lines = []
-            for line in fly.stdout:
-                lines.append(line.rstrip())
-                if "in OFFBOARD" in line:
-                    break
-            time.sleep(1.0)
-            fly.send_signal(signal.SIGINT)
-            rest, _ = fly.communicate(timeout=30)
-        finally:
-            if fly.poll() is None:
-                fly.kill()
-        lines += rest.splitlines()
-        assert fly.returncode == EXIT_INTERRUPTED, lines
-        assert "interrupted: holding" in lines, lines
         ground_station = VehicleLink(f"udpin:127.0.0.1:{sitl.gcs_port}")
+
+        def travelled_m() -> float:
+            position = ground_station.last.get("LOCAL_POSITION_NED")
+            if position is None:
+                return 0.0
+            return float(np.hypot(position.x - start[0], position.y - start[1]))
+
         try:
+            fly = subprocess.Popen(
+                [sys.executable, "-m", "navstack", "fly", "--connect", sitl.offboard_url,
+                 "--policy", "terrestrial", "--goal=1.0,-1.8"],
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            )  # fmt: skip
+            try:
+                assert fly.stdout is not None
+                lines = []
+                for line in fly.stdout:
+                    lines.append(line.rstrip())
+                    if "in OFFBOARD" in line:
+                        break
+                # Interrupted 0.3 m into the 2.8 m goal: on the vehicle's progress, not
+                # after a wall-clock sleep, which a loaded machine can outlast.
+                ground_station.wait(lambda: travelled_m() > 0.3, 30.0, "the rover under way")
+                fly.send_signal(signal.SIGINT)
+                rest, _ = fly.communicate(timeout=30)
+            finally:
+                if fly.poll() is None:
+                    fly.kill()
+            lines += rest.splitlines()
+            assert fly.returncode == EXIT_INTERRUPTED, lines
+            assert "interrupted: holding" in lines, lines
             ground_station.wait(lambda: ground_station.mode is FlightMode.HOLD, 10.0, "HOLD")
         finally:
             ground_station.close()
