@@ -89,11 +89,11 @@ def test_fast_rover_follows_the_full_rover(seed: int) -> None:
     strict=True,
     raises=AssertionError,
     reason=(
-        "the full copter flies on its EKF, whose velocity estimate errs by a few cm/s (its "
-        "receiver's slowly wandering error, the tilt and accelerometer-bias estimates); "
         "measured max |truth - fast| 0.152 m for seed 1, 0.09-0.34 m over seeds 1-5 "
-        "(0.152, 0.343, 0.086, 0.151, 0.109), against 0.5-1.1 m (seeds 1-3) before the "
-        "simulated GPS and accelerometer bias were made realistic: not a fast-model error"
+        "(0.152, 0.343, 0.086, 0.151, 0.109): the full copter flies on its estimate, "
+        "0.11-0.15 m off the truth after 10 s (GPS wander, accelerometer bias walk), and the "
+        "fast climb channel misses the full copter's descents (with noise-free sensors "
+        "still 0.04-0.20 m, mostly vertical; docs/policy.md)"
     ),
 )
 def test_fast_copter_follows_the_full_copter() -> None:
