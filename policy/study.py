@@ -40,8 +40,9 @@ split evenly among them ("unknown").
 
 The runs of one robot train together, their learning steps batched in one
 :class:`policy.td3.TD3Batch` (:func:`policy.train.train_group`; each run is still the run
-``navstack train`` makes alone). Backends: ``local``, a process pool (spawn context, one
-robot's group per worker, one torch thread each) and ``ray``, one Ray task per group
+``navstack train`` makes alone), in groups no larger than keeps every worker busy
+(:func:`_groups`). Backends: ``local``, a process pool (spawn context, one group per
+worker at a time, one torch thread each) and ``ray``, one Ray task per group
 (``address="auto"`` or ``"HOST:PORT"`` joins a running cluster, whose nodes must all
 see ``DIR`` at the same path; without an address a local Ray instance is started and
 stopped).
@@ -484,12 +485,30 @@ def _evaluate_run(spec: RunSpec, resumed: bool) -> dict[str, Any]:
 OnDone = Callable[[RunSpec, dict[str, Any] | None, BaseException | None], None]
 
 
-def _groups(specs: Sequence[RunSpec]) -> list[list[RunSpec]]:
-    """The runs of each robot, one group per robot (one batched learner each)."""
+def _cost(group: Sequence[RunSpec]) -> int:
+    return sum(spec.cost for spec in group)
+
+
+def _groups(specs: Sequence[RunSpec], workers: int) -> list[list[RunSpec]]:
+    """The runs in groups of one robot (one batched learner each) for ``workers`` at once,
+    longest first.
+
+    A robot's runs start as one group; a group worth more than a worker's share of all
+    the work is halved, again until none is or it holds one run, so that one long group
+    does not keep one worker busy while the others idle: at the paper's budget on two
+    workers the terrestrial group, five times the aerial one, becomes three runs of their
+    own. Batching a group saves less than a parallel worker gives.
+    """
     by_robot: dict[str, list[RunSpec]] = {}
     for spec in specs:
         by_robot.setdefault(spec.settings.robot, []).append(spec)
-    return sorted(by_robot.values(), key=lambda group: -sum(s.cost for s in group))
+    groups = list(by_robot.values())
+    share = _cost(specs) / max(1, workers)
+    while too_big := [g for g in groups if len(g) > 1 and _cost(g) > share]:
+        group = max(too_big, key=_cost)
+        i, half = groups.index(group), (len(group) + 1) // 2
+        groups[i : i + 1] = [group[:half], group[half:]]  # in place: η order among equals
+    return sorted(groups, key=lambda group: -_cost(group))
 
 
 def _report(
@@ -515,7 +534,7 @@ def _end_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
 
-def _run_local(specs: Sequence[RunSpec], jobs: int, on_done: OnDone) -> None:
+def _run_local(groups: Sequence[list[RunSpec]], jobs: int, on_done: OnDone) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
@@ -527,7 +546,7 @@ def _run_local(specs: Sequence[RunSpec], jobs: int, on_done: OnDone) -> None:
         initargs=(os.getpid(),),
     ) as pool:
         futures: dict[Future[list[dict[str, Any]]], list[RunSpec]] = {
-            pool.submit(run_group, group): group for group in _groups(specs)
+            pool.submit(run_group, group): group for group in groups
         }
         pending = set(futures)
         try:
@@ -583,7 +602,8 @@ def _run_ray(
         started_here = True
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(run_group)
-        refs = {task.remote(group): group for group in _groups(specs)}
+        cpus = jobs or int(ray.cluster_resources().get("CPU", 1))
+        refs = {task.remote(group): group for group in _groups(specs, cpus)}
         pending = list(refs)
         while pending:
             finished, pending = ray.wait(pending, num_returns=1)
@@ -685,8 +705,9 @@ def run_study(
     try:
         if pending:
             if backend == "local":
-                workers = max(1, min(jobs or os.cpu_count() or 1, len(_groups(pending))))
-                _run_local(pending, workers, on_done)
+                cores = jobs or os.cpu_count() or 1
+                groups = _groups(pending, cores)
+                _run_local(groups, min(cores, len(groups)), on_done)
             elif backend == "ray":
                 _run_ray(pending, jobs, address, on_done)
             else:

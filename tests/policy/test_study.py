@@ -24,6 +24,7 @@ from policy.study import (
     HELD_OUT_SEED_BASE,
     SELECTIONS,
     StudyConfig,
+    _groups,
     configure_parser,
     describe,
     newcombe_interval,
@@ -175,6 +176,24 @@ def test_a_second_invocation_skips_finished_runs(tiny_study: Path) -> None:
         json.dumps({k: v for k, v in saved.items() if k != "hidden_matmul"})
     )
     assert run_study(config, out, jobs=2, progress=False).ran == []
+
+
+def test_groups_keep_every_worker_busy(tmp_path: Path) -> None:
+    specs = plan_runs(StudyConfig(seeds=1, budget="paper"), tmp_path)
+    keys = [[spec.key for spec in group] for group in _groups(specs, 2)]
+    # The terrestrial group (3 × 5000 × 250 env steps at most) is over half the work of
+    # the aerial one (3 × 500 × 500) and its own: its runs go on their own, longest first.
+    assert keys == [
+        ["terrestrial-eta2-seed0"],
+        ["terrestrial-eta4-seed0"],
+        ["terrestrial-eta8-seed0"],
+        ["aerial-eta2-seed0", "aerial-eta4-seed0", "aerial-eta8-seed0"],
+    ]
+    one_worker = [[spec.key for spec in group] for group in _groups(specs, 1)]
+    assert [len(group) for group in one_worker] == [3, 3]
+    assert sorted(key for group in one_worker for key in group) == sorted(s.key for s in specs)
+    eight = _groups(plan_runs(StudyConfig(seeds=3, budget="paper"), tmp_path), 8)
+    assert len(eight) >= 8 and all(len({s.settings.robot for s in g}) == 1 for g in eight)
 
 
 def test_the_matmul_precision_reaches_every_run(tmp_path: Path) -> None:
