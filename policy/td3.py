@@ -816,9 +816,9 @@ def _bmm(
     """``out ← a @ b (+ bias)``: in fp32, or with bf16 operands when ``bf16`` is given.
 
     The critics' one-column output layer makes skinny products, for which the CPU's
-    batched kernels are several times slower than for their transposes (an eighth of the
-    rate, measured): an outer product (inner size 1) is a broadcast multiplication, and a
-    one-column product is computed as its transpose (the same memory for one column).
+    batched kernels were measured 4–18 times slower than the equivalents used here: an
+    outer product (inner size 1) is a broadcast multiplication, and a one-column product
+    is computed as its transpose (the same memory for one column).
     """
     if bf16 is not None:
         return bf16.bmm(a, b, out, bias)
