@@ -1,8 +1,9 @@
 """SITL throughput and latency, measured in one run (a benchmark, never a test).
 
 Prints, for copter and rover with the whole stack (physics, sensors, EKF, control,
-commander, MAVLink services and sockets) at ``--speedup max``, the real-time factor and its
-ratio to the bare physics model measured alongside; then the COMMAND_LONG -> COMMAND_ACK
+commander, MAVLink services and both of `navstack sitl`'s UDP links) at ``--speedup
+max``, the real-time factor and its ratio to the bare physics model measured alongside;
+then the COMMAND_LONG -> COMMAND_ACK
 round trip to a `navstack sitl` process on loopback, against a bare pymavlink echo
 between two processes (the floor any MAVLink vehicle in Python could reach here).
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import socket
 import statistics
 import subprocess
 import sys
@@ -55,9 +57,17 @@ def physics_rtf(kind: VehicleKind, sim_seconds: float) -> float:
 
 
 def stack_rtf(kind: VehicleKind, sim_seconds: float) -> float:
-    """The vehicle armed and holding, served at max speed with nobody connected."""
+    """The vehicle armed and holding, served at max speed on the two links of `navstack
+    sitl` (ground station and offboard API), each to a peer socket that listens and never
+    reads (the kernel drops what overflows it, as UDP does for a slow peer)."""
     vehicle = SimulatedVehicle(VehicleConfig(kind, load_world(WORLDS[kind]), seed=0))
-    endpoints = [UdpEndpoint("bench", ("127.0.0.1", 0), ("127.0.0.1", 9))]
+    peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    for peer in peers:
+        peer.bind(("127.0.0.1", 0))
+    endpoints = [
+        UdpEndpoint(name, ("127.0.0.1", 0), peer.getsockname())
+        for name, peer in zip(("ground station", "offboard API"), peers, strict=True)
+    ]
     server = SitlServer(vehicle, instance=30, endpoints=endpoints, speedup=None)
     try:
         server.run(3.0)  # the estimator aligns
@@ -69,6 +79,8 @@ def stack_rtf(kind: VehicleKind, sim_seconds: float) -> float:
         return sim_seconds / (time.perf_counter() - start)
     finally:
         server.close()
+        for peer in peers:
+            peer.close()
 
 
 ECHO = """
