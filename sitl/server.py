@@ -103,6 +103,10 @@ class _Link(ABC):
     def transmit(self, frame: bytes) -> None:
         """Put one packed frame on the wire."""
 
+    @abstractmethod
+    def receive(self) -> list[Message]:
+        """Every message that has arrived, without waiting."""
+
     def send(self, message: Message) -> None:
         self.mav.send(message)
 
@@ -249,6 +253,9 @@ class SitlServer:
         ]
         if tcp_port is not None:
             self.links.append(TcpLink(("127.0.0.1", tcp_port), self.sysid, self._tlog))
+        # The links a tick asks select() about; TCP links read their clients themselves.
+        self._udp_links = [link for link in self.links if isinstance(link, UdpLink)]
+        self._tcp_links = [link for link in self.links if isinstance(link, TcpLink)]
         self.signing: list[LinkSigning] = []
         if signing_key is not None:
             for link_id, link in enumerate(self.links):
@@ -305,7 +312,10 @@ class SitlServer:
 
     def _tick(self) -> None:
         """Read every link, answer, then send what is due."""
-        for link in self.links:
+        # One select() for the UDP links instead of a failing recvfrom() on each: at
+        # --speedup max nobody sends most ticks, and those calls were 6 % of the rover's.
+        readable, _, _ = select.select(self._udp_links, [], [], 0.0)
+        for link in [*readable, *self._tcp_links]:
             for message in link.receive():
                 for answer in self.handle(message):
                     link.send(answer)
