@@ -25,14 +25,16 @@ Failures: a link silent for ``link_timeout_s`` is lost — the vehicle's own fai
 (PX4: HOLD after COM_OF_LOSS_T) — and the controller waits up to ``reconnect_s`` for it to
 come back, then takes OFFBOARD again and resumes the goal, or aborts with a message
 (:data:`EXIT_LINK_LOST`). A vehicle that leaves OFFBOARD by itself (a failsafe) aborts the
-flight (:data:`EXIT_FAILSAFE`). Ctrl-C lands the copter or holds the rover before exiting
-(:data:`EXIT_INTERRUPTED`). A NACKed command is reported with its result.
+flight (:data:`EXIT_FAILSAFE`). Ctrl-C, or SIGINT or SIGTERM from elsewhere (a
+supervisor stopping the service, ``kill``), lands the copter or holds the rover before
+exiting (:data:`EXIT_INTERRUPTED`). A NACKed command is reported with its result.
 """
 
 from __future__ import annotations
 
 import gc
 import math
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -498,10 +500,20 @@ def mission_goals(mission: MissionFile, link: VehicleLink, aerial: bool) -> list
     return goals
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def run_fly(args: Any) -> int:
     """``navstack fly`` (arguments as :func:`navstack.cli.build_parser` defines them)."""
     from mission.files import MissionFileError, read_mission
     from policy.policy_file import PolicyFileError, load_policy
+
+    # SIGTERM too stops the flight safely; and SIGINT is taken even where it came in
+    # ignored (a process started in the background by a script inherits SIGINT ignored,
+    # and Python then raises no KeyboardInterrupt for it).
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
 
     try:
         policy = load_policy(args.policy)

@@ -4,6 +4,7 @@ goal) and Ctrl-C (the rover is left holding)."""
 
 from __future__ import annotations
 
+import math
 import signal
 import socket
 import subprocess
@@ -118,8 +119,11 @@ def test_rover_rides_out_a_lost_link(tmp_path: Path) -> None:
     assert FlightMode.OFFBOARD in after, modes
 
 
-def test_ctrl_c_holds_the_rover_and_exits_130(tmp_path: Path) -> None:
-    """`navstack fly` interrupted mid-goal: the rover is left in HOLD, exit status 130."""
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupt_holds_the_rover_and_exits_130(tmp_path: Path, signum: int) -> None:
+    """`navstack fly` interrupted mid-goal (Ctrl-C, or a supervisor's SIGTERM): the rover
+    is left in HOLD, exit status 130. The child starts with SIGINT ignored, as a process
+    started in the background by a script does: fly takes it all the same."""
     start = np.array([-1.8, -1.8])
     with running_sitl(
         tmp_path, "rover", "terrestrial-train", speedup="2", extra=["--start=-1.8,-1.8"]
@@ -129,14 +133,17 @@ def test_ctrl_c_holds_the_rover_and_exits_130(tmp_path: Path) -> None:
         def travelled_m() -> float:
             position = ground_station.last.get("LOCAL_POSITION_NED")
             if position is None:
-                return 0.0
+                return math.inf
             return float(np.hypot(position.x - start[0], position.y - start[1]))
 
         try:
+            # At rest at its start: the local frame is the world's.
+            ground_station.wait(lambda: travelled_m() < 0.3, 30.0, "the rover at its start")
             fly = subprocess.Popen(
                 [sys.executable, "-m", "navstack", "fly", "--connect", sitl.offboard_url,
                  "--policy", "terrestrial", "--goal=1.0,-1.8"],
                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
             )  # fmt: skip
             try:
                 assert fly.stdout is not None
@@ -146,9 +153,9 @@ def test_ctrl_c_holds_the_rover_and_exits_130(tmp_path: Path) -> None:
                     if "in OFFBOARD" in line:
                         break
                 # Interrupted 0.3 m into the 2.8 m goal: on the vehicle's progress, not
-                # after a wall-clock sleep, which a loaded machine can outlast.
+                # after a wall-clock sleep.
                 ground_station.wait(lambda: travelled_m() > 0.3, 30.0, "the rover under way")
-                fly.send_signal(signal.SIGINT)
+                fly.send_signal(signum)
                 rest, _ = fly.communicate(timeout=30)
             finally:
                 if fly.poll() is None:
