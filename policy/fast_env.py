@@ -2,19 +2,21 @@
 
 The vehicle is a reduced-order closed-loop model of "autopilot + airframe":
 
-- aerial: the commanded forward speed [m/s], climb rate [m/s] and yaw rate [rad/s] (what
+- aerial: the commanded forward speed [m/s] and yaw rate [rad/s] (what
   :func:`policy.actions.action_to_setpoint` asks of the autopilot, read off it as an
   affine map, :func:`command_map`) are each tracked through a first-order lag
-  ``dx/dt = (x_cmd − x) / τ``; the body stays level;
+  ``dx/dt = (x_cmd − x) / τ``, the climb rate [m/s] through a PI loop (the autopilot's
+  vertical velocity loop around an ideal thrust response), which a change of the yaw-rate
+  command knocks down for a moment (the yaw sink); the body stays level;
 - terrestrial: a unicycle whose linear speed [m/s] and yaw rate [rad/s] track the command
   the same way, the speed command slewed first as the rover's controller does.
 
 A new command takes effect after the model's dead time (the previous one holds until
 then, :class:`VehicleModel`). Over sub-steps of about ``VehicleModel.substep_s`` the lags
-are stepped exactly (command held over the sub-step, a slewed one at its mean) and
-position and yaw trapezoidally. Both models are identified against the full stack by
-:mod:`policy.identify` (seed 1, ground truth, rounded; residuals at
-:data:`AERIAL_MODEL` and :data:`TERRESTRIAL_MODEL`).
+and the climb loop (with the height it gains) are stepped exactly (command held over the
+sub-step, a slewed one at its mean) and horizontal position and yaw trapezoidally. Both
+models are identified against the full stack by :mod:`policy.identify` (seed 1, ground
+truth, rounded; residuals at :data:`AERIAL_MODEL` and :data:`TERRESTRIAL_MODEL`).
 
 LIDAR: :class:`sitl.lidar.Lidar` over :class:`sitl.geometry.NumpyGeometry`, with the
 range noise drawn from each env's own stream so a batch of N reproduces N single envs.
@@ -30,6 +32,7 @@ observation with reward 0 and both flags false.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,6 +40,7 @@ from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
+import scipy.linalg
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
@@ -54,64 +58,138 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class VehicleModel:
-    """Closed-loop response of the vehicle to its commands: dead time, slew, first-order lag.
+    """Closed-loop response of the vehicle to its commands.
 
     A new command takes effect ``delay_s`` into its control period (the previous one holds
     until then). The forward speed command's magnitude then grows at most at
-    ``max_accel_mps2`` (drops at once), as the rover's speed setpoint slew does; each of
-    speed, climb rate and yaw rate follows its command through a first-order lag.
+    ``max_accel_mps2`` (drops at once), as the rover's speed setpoint slew does; speed and
+    yaw rate each follow their command through a first-order lag. The climb rate c follows
+    its command c* through a PI loop, ``dc/dt = kp·(c* − c) + ki·∫(c* − c) dt``: the
+    autopilot's vertical velocity loop (MPC_Z_VEL_P/I_ACC) with the thrust it asks for
+    taken as produced at once, which gives the overshoot and the slow return of the real
+    loop's response (a first-order lag settles at once and sinks too little in descents).
+
+    The yaw sink (copter): when a yaw-rate command that differs by Δ from the previous one
+    takes effect, the climb rate drops by ``yaw_sink_mps · min(|Δ| / yaw_sink_onset_radps,
+    1) ** yaw_sink_exponent`` at once and the climb loop then recovers it and the height
+    lost. On the full copter a yaw torque spins one pair of rotors up and the other down,
+    and as the rotor speeds lag their commands the four rotors' thrust dips (thrust goes
+    with speed squared); a large step saturates the yaw torque, after which the dip no
+    longer grows.
 
     Attributes:
         tau_speed_s: forward (linear) speed time constant [s].
-        tau_climb_s: climb rate time constant [s] (aerial only).
         tau_yaw_rate_s: yaw rate time constant [s].
+        climb_p_gain: climb loop proportional gain kp [1/s] (aerial only).
+        climb_i_gain: climb loop integral gain ki [1/s²] (aerial only).
         delay_s: dead time of every command [s]; shorter than the control period.
         max_accel_mps2: slew limit of the speed command [m/s²]; ``inf``: none.
+        yaw_sink_mps: the climb-rate drop of a saturating yaw-rate change [m/s]; 0: none.
+        yaw_sink_onset_radps: the yaw-rate change at which the drop saturates [rad/s].
+        yaw_sink_exponent: how the drop grows towards saturation (power of the change).
         substep_s: integration step [s]; the control period after the dead time is split
             into whole sub-steps.
     """
 
     tau_speed_s: float
-    tau_climb_s: float
     tau_yaw_rate_s: float
+    climb_p_gain: float
+    climb_i_gain: float
     delay_s: float = 0.0
     max_accel_mps2: float = math.inf
+    yaw_sink_mps: float = 0.0
+    yaw_sink_onset_radps: float = 1.0
+    yaw_sink_exponent: float = 1.0
     substep_s: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("tau_speed_s", "tau_climb_s", "tau_yaw_rate_s", "max_accel_mps2", "substep_s"):
+        positive = ("tau_speed_s", "tau_yaw_rate_s", "climb_p_gain", "max_accel_mps2",
+                    "yaw_sink_onset_radps", "yaw_sink_exponent", "substep_s")  # fmt: skip
+        for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"VehicleModel.{name} must be positive")
-        if not 0 <= self.delay_s < math.inf:
-            raise ValueError("VehicleModel.delay_s must be finite and not negative")
+        for name in ("climb_i_gain", "delay_s", "yaw_sink_mps"):
+            if not 0 <= getattr(self, name) < math.inf:
+                raise ValueError(f"VehicleModel.{name} must be finite and not negative")
+
+    def yaw_sink(self, yaw_rate_change_radps: Array) -> Array:
+        """The climb-rate drop [m/s] (positive: down) of yaw-rate command changes [rad/s]."""
+        fraction = np.minimum(np.abs(yaw_rate_change_radps) / self.yaw_sink_onset_radps, 1.0)
+        drop: Array = self.yaw_sink_mps * fraction**self.yaw_sink_exponent
+        return drop
 
 
-AERIAL_MODEL = VehicleModel(tau_speed_s=0.40, tau_climb_s=0.15, tau_yaw_rate_s=0.07, delay_s=0.074)
+AERIAL_MODEL = VehicleModel(
+    tau_speed_s=0.40,
+    tau_yaw_rate_s=0.072,
+    climb_p_gain=4.5,
+    climb_i_gain=3.8,
+    delay_s=0.072,
+    yaw_sink_mps=0.12,
+    yaw_sink_onset_radps=1.02,
+    yaw_sink_exponent=2.4,
+)
 """The copter's response, fitted by ``python -m policy.identify`` (seed 1, rounded). Step
-residuals (RMS / step): speed 15.7 %, climb 9.4 %, yaw rate 2.9 %; a first-order lag alone:
-16.9 %, 10.6 % and 5.4 %. Most of the speed and climb residual is a steady excess of
-0.02-0.04 m/s: flown on its EKF, the copter's velocity estimate trails its true velocity by
-that much for seconds after a speed change, so it settles a little above the command, which
-no lag fits. (Before the simulated GPS and accelerometer bias were made realistic the climb
-could not be fitted at all, 48 % residual, and the speed fit was τ 0.63 s.)"""
+residuals (RMS / step): speed 15.7 %, climb 3.9 %, yaw rate 2.9 %; a first-order lag alone:
+16.9 %, 10.6 % and 5.4 %; the yaw sink 13.5 % of its largest drop. The speed overshoots its
+command by up to 19 % and settles back over seconds, which no lag fits; a PI loop fits
+that step to 2 % but follows the full copter through varied actions worse than the lag
+(noise-free sensors, seeds 1-8: up to 0.14 m horizontally against 0.12 m), so the speed
+channel stays a lag. The climb loop's kp is near the autopilot's MPC_Z_VEL_P_ACC (4); its
+ki is above MPC_Z_VEL_I_ACC (2) as the loop also stands in for the thrust response."""
 
 TERRESTRIAL_MODEL = VehicleModel(
-    tau_speed_s=0.024, tau_climb_s=0.024, tau_yaw_rate_s=0.024, delay_s=0.02, max_accel_mps2=0.5
+    tau_speed_s=0.024,
+    tau_yaw_rate_s=0.024,
+    climb_p_gain=1.0,
+    climb_i_gain=0.0,
+    delay_s=0.02,
+    max_accel_mps2=0.5,
 )
 """The rover's response, fitted by ``python -m policy.identify`` (seed 1, rounded): the
 commander's 20 ms, the controller's speed slew (``RD_MAX_ACCEL``) and the wheel loop's lag.
-Step residuals: speed 0.28 %, yaw rate 0.34 %; a first-order lag alone: 6.5 % and 2.7 %.
-``tau_climb_s`` is unused."""
+Step residuals: speed 0.28 %, yaw rate 0.35 %; a first-order lag alone: 6.4 % and 2.7 %.
+The climb gains are unused."""
 
 MODELS: dict[Robot, VehicleModel] = {"aerial": AERIAL_MODEL, "terrestrial": TERRESTRIAL_MODEL}
 
 
-Segment = tuple[float, bool, float, float, float]
+@dataclass(frozen=True)
+class Segment:
+    """One stretch of a control period over which the commands are held.
+
+    Attributes:
+        duration_s: its length [s].
+        delayed: whether the previous command is still in force (the dead time).
+        speed_gain, yaw_rate_gain: the lags' ``1 − exp(−dt/τ)``.
+        climb: the climb loop over the segment, exactly (:func:`pi_loop_transition`).
+    """
+
+    duration_s: float
+    delayed: bool
+    speed_gain: float
+    yaw_rate_gain: float
+    climb: Array
+
+
+def pi_loop_transition(p_gain: float, i_gain: float, dt: float) -> Array:
+    """A PI loop's exact transition over ``dt`` [s] for gains kp [1/s] and ki [1/s²]:
+    ``transition @ (x, i, x*)`` is the loop's value, its integral and the integral of its
+    value (distance, height) over the segment at its end, for value x and integral i at
+    its start and command x* held over it; the matrix exponential of the loop with those
+    and the command as states."""
+    kp, ki = p_gain, i_gain
+    # states: value, integral of its error, integral of the value, command
+    system = np.array(
+        [[-kp, ki, 0.0, kp], [-1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
+    )
+    full = scipy.linalg.expm(system * dt)
+    transition: Array = full[:3][:, [0, 1, 3]]  # the value's integral starts at 0
+    return transition
 
 
 def integration_segments(model: VehicleModel, control_period_s: float) -> list[Segment]:
-    """One control period as (duration [s], previous command still in force, speed,
-    climb and yaw-rate lag gains ``1 − exp(−dt/τ)``): the dead time, then whole sub-steps."""
+    """One control period as :class:`Segment` s: the dead time, then whole sub-steps."""
     if model.delay_s >= control_period_s:
         raise ValueError(f"delay {model.delay_s} s is not shorter than the control period")
     rest = control_period_s - model.delay_s
@@ -123,8 +201,9 @@ def integration_segments(model: VehicleModel, control_period_s: float) -> list[S
         return 1.0 - math.exp(-dt / tau)
 
     m = model
+    climb = functools.partial(pi_loop_transition, m.climb_p_gain, m.climb_i_gain)
     return [
-        (dt, delayed, gain(dt, m.tau_speed_s), gain(dt, m.tau_climb_s), gain(dt, m.tau_yaw_rate_s))
+        Segment(dt, delayed, gain(dt, m.tau_speed_s), gain(dt, m.tau_yaw_rate_s), climb(dt))
         for dt, delayed in durations
     ]
 
@@ -186,10 +265,13 @@ class FastNavCore:
         self._lidar = Lidar(quiet, NumpyGeometry(self.world), np.random.default_rng(0))
         self._command_map = command_map(spec)
         self._segments = integration_segments(self.model, spec.control_period_s)
+        offset, matrix = self._command_map
+        self._climbs = bool(offset[1] != 0 or np.any(matrix[:, 1] != 0))  # the rover never does
         self.position = np.zeros((n, 3))
         self.yaw = np.zeros(n)
         self.speed = np.zeros(n)
         self.climb = np.zeros(n)
+        self.climb_integral = np.zeros(n)
         self.yaw_rate = np.zeros(n)
         self.speed_command = np.zeros(n)
         self.goal = np.zeros((n, 3))
@@ -215,8 +297,8 @@ class FastNavCore:
         """Whether :meth:`seed` has been called."""
         return self._seeded
 
-    _DYNAMIC = ("position", "yaw", "speed", "climb", "yaw_rate", "speed_command", "goal",
-                "previous_action", "steps")  # fmt: skip
+    _DYNAMIC = ("position", "yaw", "speed", "climb", "climb_integral", "yaw_rate",
+                "speed_command", "goal", "previous_action", "steps")  # fmt: skip
 
     def snapshot(self) -> dict[str, Any]:
         """Everything the envs' future depends on — state and random streams — for an exact
@@ -249,6 +331,7 @@ class FastNavCore:
             self.position[i], self.goal[i] = start, goal
             self.yaw[i] = rng.uniform(-math.pi, math.pi)
         self.speed[indices] = self.climb[indices] = self.yaw_rate[indices] = 0.0
+        self.climb_integral[indices] = 0.0
         self.speed_command[indices] = 0.0
         self.previous_action[indices] = 0.0
         self.steps[indices] = 0
@@ -274,28 +357,36 @@ class FastNavCore:
         before = offset + self.previous_action[idx] @ matrix
         pos, yaw = self.position[idx], self.yaw[idx]
         v, c, r, u = self.speed[idx], self.climb[idx], self.yaw_rate[idx], self.speed_command[idx]
+        c_int = self.climb_integral[idx]
         slewed = math.isfinite(m.max_accel_mps2)
-        for dt, delayed, gain_v, gain_c, gain_r in self._segments:
+        sink = m.yaw_sink(command[:, 2] - before[:, 2]) if m.yaw_sink_mps > 0 else None
+        for segment in self._segments:
+            dt, delayed = segment.duration_s, segment.delayed
             v_cmd, c_cmd, r_cmd = (before if delayed else command).T
+            if sink is not None and not delayed:
+                c = c - sink  # the new yaw-rate command takes effect
+                sink = None
             if slewed:
                 step = m.max_accel_mps2 * dt
                 u_new = np.where(
                     np.abs(v_cmd) > np.abs(u), np.clip(v_cmd, u - step, u + step), v_cmd
                 )
                 v_cmd, u = 0.5 * (u + u_new), u_new  # the ramp's mean over the sub-step
-            v_new = v + gain_v * (v_cmd - v)
-            c_new = c + gain_c * (c_cmd - c)
-            r_new = r + gain_r * (r_cmd - r)
+            v_new = v + segment.speed_gain * (v_cmd - v)
+            r_new = r + segment.yaw_rate_gain * (r_cmd - r)
+            if self._climbs:
+                c, c_int, height = (np.stack((c, c_int, c_cmd), axis=1) @ segment.climb.T).T
+                pos[:, 2] -= height
             yaw_mid = yaw + 0.25 * (r + r_new) * dt
             v_mean = 0.5 * (v + v_new)
             pos[:, 0] += v_mean * np.cos(yaw_mid) * dt
             pos[:, 1] += v_mean * np.sin(yaw_mid) * dt
-            pos[:, 2] -= 0.5 * (c + c_new) * dt
             yaw = yaw + 0.5 * (r + r_new) * dt
-            v, c, r = v_new, c_new, r_new
+            v, r = v_new, r_new
         self.position[idx] = pos
         self.yaw[idx] = np.mod(yaw + math.pi, 2 * math.pi) - math.pi
         self.speed[idx], self.climb[idx], self.yaw_rate[idx] = v, c, r
+        self.climb_integral[idx] = c_int
         self.speed_command[idx] = u if slewed else command[:, 0]
         self.previous_action[idx] = actions[idx]
         self.steps[idx] += 1

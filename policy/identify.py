@@ -6,15 +6,20 @@ commander; ``lidar_engine="numpy"``), driven in OFFBOARD with the body-frame set
 
 - copter, aerial-train: power on at (−3, 0) facing north, take off to 2 m, OFFBOARD, then
   from rest three steps at the aerial action's bounds: forward speed, climb rate, yaw rate;
+  and, for the yaw sink, the climb rate after yaw-rate steps from rest to 20, 40, 60, 80
+  and 100 % of the bound and from one bound to the other;
 - rover, terrestrial-train: power on at (−1.5, −1.8) facing north, arm, OFFBOARD, then from
   rest two steps at the terrestrial action's bounds: linear speed, yaw rate.
 
 Each ground-truth response (sampled at the physics rate for :data:`RESPONSE_S`) is fitted
-by least squares over grids with the model of :class:`policy.fast_env.VehicleModel`: a dead
-time shared by all of a robot's channels, then (speed only) a slew of the command, then a
-first-order lag. The fit residual is the RMS error over the response as a fraction of the
-step; :func:`identify` also reports it for the plain first-order lag (no dead time, no
-slew), which is what justifies the two extra terms.
+by least squares with the model of :class:`policy.fast_env.VehicleModel`. The speed and
+yaw-rate channels, over grids: a dead time shared by them, then (rover speed only) a slew
+of the command, then a first-order lag. The copter's climb rate, at that dead time: the
+PI loop's two gains; then the yaw sink's three parameters, from the climb rate after the
+yaw-rate steps flown through that loop. A fit's residual is the RMS error over the
+response as a fraction of the step (of the largest drop, for the sink); :func:`identify`
+also reports it for the plain first-order lag (no dead time, no slew), which is what
+justifies the extra terms.
 
 :func:`compare_trajectories` then flies both fidelity levels through the same seeded action
 sequence and measures how far apart their positions get.
@@ -30,15 +35,23 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.optimize
 from numpy.typing import NDArray
 
 from autopilot.modes import FlightMode, VehicleKind
 from autopilot.rotation import euler_from_quat
 from autopilot.setpoints import TrajectorySetpoint
 from policy.actions import action_to_setpoint
-from policy.fast_env import MODELS, FastNavCore, VehicleModel
+from policy.fast_env import MODELS, FastNavCore, VehicleModel, pi_loop_transition
 from policy.tasks import AERIAL, TASKS, TERRESTRIAL, Robot, TaskSpec
-from sitl.vehicle import COMMANDER_RATE_HZ, PHYSICS_RATE_HZ, SimulatedVehicle, VehicleConfig
+from sitl.sensors import BaroParams, GpsParams, ImuParams, MagParams
+from sitl.vehicle import (
+    COMMANDER_RATE_HZ,
+    PHYSICS_RATE_HZ,
+    SensorSuiteParams,
+    SimulatedVehicle,
+    VehicleConfig,
+)
 from sitl.world import load_world
 
 Array = NDArray[np.float64]
@@ -49,6 +62,10 @@ RESEND_STEPS = round(PHYSICS_RATE_HZ / COMMANDER_RATE_HZ)
 """Physics steps between two sends of the setpoint."""
 RESPONSE_S = 3.0
 """Length of each recorded step response [s]."""
+SINK_RESPONSE_S = 2.0
+"""Length of each recorded climb response to a yaw-rate step [s]."""
+SINK_STEPS = ((0.0, 0.2), (0.0, 0.4), (0.0, 0.6), (0.0, 0.8), (0.0, 1.0), (-1.0, 1.0))
+"""The yaw-rate steps of the sink experiments, (from, to) as fractions of the bound."""
 
 TAU_GRID_S = np.geomspace(0.005, 2.0, 500)
 """Candidate time constants [s] (1.2 % apart)."""
@@ -177,6 +194,108 @@ def fit_responses(responses: list[Response]) -> tuple[float, list[ChannelFit]]:
     return delay_s, fits
 
 
+def pi_loop_response(
+    t_s: Array,
+    y0: float,
+    command: float,
+    p_gain: float,
+    i_gain: float,
+    delay_s: float,
+    drop: float = 0.0,
+) -> Array:
+    """A PI loop's value (kp ``p_gain``, ki ``i_gain``) at times ``t_s`` (evenly spaced
+    from one spacing after the step) after its command steps from ``y0``, the value it
+    rests at, to ``command``; the step takes effect after ``delay_s`` (a whole number of
+    spacings), and the value drops by ``drop`` when it does (the yaw sink)."""
+    dt = float(t_s[0])
+    transition = pi_loop_transition(p_gain, i_gain, dt)
+    state = np.array([y0, 0.0, y0])  # value, integral, command in force
+    delay_steps = round(delay_s / dt)
+    out = np.empty(len(t_s))
+    for k in range(len(t_s)):
+        if k == delay_steps:
+            state[0] -= drop
+            state[2] = command
+        state[:2] = (transition @ state)[:2]
+        out[k] = state[0]
+    return out
+
+
+@dataclass(frozen=True)
+class LoopFit:
+    """The fit of one channel's PI loop: gains kp [1/s] and ki [1/s²], residual (RMS over
+    the response / step size), and the plain first-order lag's τ [s] and residual."""
+
+    name: str
+    p_gain: float
+    i_gain: float
+    residual: float
+    lag_only_tau_s: float
+    lag_only_residual: float
+
+
+def fit_pi_loop(r: Response, delay_s: float) -> LoopFit:
+    """Least-squares PI gains of the step response ``r`` at the dead time ``delay_s``."""
+    step = r.command - r.y0
+
+    def error(gains: Array) -> Array:
+        model = pi_loop_response(r.t_s, r.y0, r.command, gains[0], gains[1], delay_s)
+        return (model - r.y) / step
+
+    fit = scipy.optimize.least_squares(error, [4.0, 2.0], bounds=([0.1, 0.0], [50.0, 50.0]))
+    plain = fit_first_order(r.t_s, r.y, r.y0, r.command)
+    plain_mse = float(_mse(r, 0.0, np.array(plain), np.array(np.inf)))
+    residual = math.sqrt(float(np.mean(fit.fun**2)))
+    gains = float(fit.x[0]), float(fit.x[1])
+    return LoopFit(r.name, *gains, residual, plain, math.sqrt(plain_mse))
+
+
+@dataclass(frozen=True)
+class SinkResponse:
+    """The climb rate [m/s] after a yaw-rate command step of ``change_radps`` [rad/s] at
+    rest, sampled at ``t_s`` [s]; ``y0``: the climb rate just before."""
+
+    change_radps: float
+    t_s: Array
+    y: Array
+    y0: float
+
+
+@dataclass(frozen=True)
+class YawSinkFit:
+    """The fitted yaw sink (see :class:`policy.fast_env.VehicleModel`): drop [m/s], onset
+    [rad/s], exponent, and residual (RMS over all responses / largest measured drop)."""
+
+    drop_mps: float
+    onset_radps: float
+    exponent: float
+    residual: float
+
+
+def fit_yaw_sink(
+    responses: list[SinkResponse], p_gain: float, i_gain: float, delay_s: float
+) -> YawSinkFit:
+    """Least-squares yaw sink of the climb responses through the fitted climb loop."""
+    largest = max(float(np.max(r.y0 - r.y)) for r in responses)
+
+    def error(p: Array) -> Array:
+        sink = VehicleModel(
+            1.0, 1.0, p_gain, i_gain, yaw_sink_mps=p[0], yaw_sink_onset_radps=p[1],
+            yaw_sink_exponent=p[2],
+        )  # fmt: skip
+        parts = []
+        for r in responses:
+            drop = float(sink.yaw_sink(np.array(r.change_radps)))
+            model = pi_loop_response(r.t_s, r.y0, r.y0, p_gain, i_gain, delay_s, drop)
+            parts.append((model - r.y) / largest)
+        return np.concatenate(parts)
+
+    start = [largest, 1.0, 2.0]
+    fit = scipy.optimize.least_squares(error, start, bounds=([0.0, 0.05, 0.2], [2.0, 10.0, 8.0]))
+    residual = math.sqrt(float(np.mean(fit.fun**2)))
+    return YawSinkFit(float(fit.x[0]), float(fit.x[1]), float(fit.x[2]), residual)
+
+
 # ---------------------------------------------------------------------------- the stack
 
 
@@ -192,11 +311,35 @@ def _hold(vehicle: SimulatedVehicle, spec: TaskSpec, seconds: float) -> None:
         vehicle.run(COMMAND_PERIOD_S)
 
 
-def hovering_copter(seed: int) -> SimulatedVehicle:
-    """The copter at 2 m over :data:`COPTER_START_NED`, facing north, in OFFBOARD."""
+def quiet_sensors() -> SensorSuiteParams:
+    """Sensors without error (no noise, bias walk or GPS wander; the wheel encoders are ideal
+    by default): the estimator then follows the truth, so that a comparison measures the
+    fast model's own error."""
+    return SensorSuiteParams(
+        imu=ImuParams(
+            gyro_noise_density=0.0, gyro_bias_random_walk=0.0,
+            accel_noise_density=0.0, accel_bias_random_walk=0.0,
+        ),
+        gps=GpsParams(
+            horizontal_sigma_m=0.0, vertical_sigma_m=0.0, velocity_sigma_mps=0.0,
+            horizontal_drift_sigma_m=0.0, vertical_drift_sigma_m=0.0,
+        ),
+        baro=BaroParams(altitude_noise_sigma_m=0.0, bias_random_walk=0.0),
+        mag=MagParams(noise_density=0.0),
+    )  # fmt: skip
+
+
+def hovering_copter(seed: int, sensors: SensorSuiteParams | None = None) -> SimulatedVehicle:
+    """The copter at 2 m over :data:`COPTER_START_NED`, facing north, in OFFBOARD; sensors
+    as ``sensors`` (default: the simulation's)."""
     world = load_world(AERIAL.default_world)
     config = VehicleConfig(
-        VehicleKind.COPTER, world, seed=seed, start_ned=COPTER_START_NED, lidar_engine="numpy"
+        VehicleKind.COPTER,
+        world,
+        seed=seed,
+        start_ned=COPTER_START_NED,
+        lidar_engine="numpy",
+        sensors=sensors or SensorSuiteParams(),
     )
     vehicle = SimulatedVehicle(config)
     vehicle.run(3.0)  # the estimator aligns at rest
@@ -210,11 +353,17 @@ def hovering_copter(seed: int) -> SimulatedVehicle:
     return vehicle
 
 
-def ready_rover(seed: int) -> SimulatedVehicle:
-    """The rover at :data:`ROVER_START_NED` facing north, armed, at rest in OFFBOARD."""
+def ready_rover(seed: int, sensors: SensorSuiteParams | None = None) -> SimulatedVehicle:
+    """The rover at :data:`ROVER_START_NED` facing north, armed, at rest in OFFBOARD;
+    sensors as ``sensors`` (default: the simulation's)."""
     world = load_world(TERRESTRIAL.default_world)
     config = VehicleConfig(
-        VehicleKind.ROVER, world, seed=seed, start_ned=ROVER_START_NED, lidar_engine="numpy"
+        VehicleKind.ROVER,
+        world,
+        seed=seed,
+        start_ned=ROVER_START_NED,
+        lidar_engine="numpy",
+        sensors=sensors or SensorSuiteParams(),
     )
     vehicle = SimulatedVehicle(config)
     waited = 0.0
@@ -290,30 +439,58 @@ def step_responses(robot: Robot, seed: int = 1) -> list[Response]:
     return responses
 
 
+def sink_responses(seed: int = 1) -> list[SinkResponse]:
+    """The copter's climb rate after each of :data:`SINK_STEPS` (see the module docstring):
+    the first yaw rate is flown for 2 s, then the second for :data:`SINK_RESPONSE_S`."""
+    high = AERIAL.action_high[2]
+    responses = []
+    for before, after in SINK_STEPS:
+        vehicle = hovering_copter(seed)
+        first = action_to_setpoint(AERIAL, np.array([0.0, 0.0, before * high]))
+        if before:
+            record_step(vehicle, first, 2.0)
+        second = action_to_setpoint(AERIAL, np.array([0.0, 0.0, after * high]))
+        t, rows, rest = record_step(vehicle, second, SINK_RESPONSE_S)
+        change = second.yaw_rate_rad_s - first.yaw_rate_rad_s
+        responses.append(SinkResponse(change, t, rows[:, 1], float(rest[1])))
+    return responses
+
+
 @dataclass(frozen=True)
 class Identification:
-    """A robot's fitted model, its shared dead time and each channel's fit."""
+    """A robot's fitted model, its shared dead time and each channel's fit (for the copter
+    the climb loop's and the yaw sink's too)."""
 
     robot: Robot
     model: VehicleModel
     delay_s: float
     channels: list[ChannelFit]
+    climb: LoopFit | None
+    sink: YawSinkFit | None
 
 
 def identify(robot: Robot, seed: int = 1) -> Identification:
     """Fit a robot's :class:`VehicleModel` (see the module docstring)."""
-    delay_s, fits = fit_responses(step_responses(robot, seed))
+    responses = step_responses(robot, seed)
+    delay_s, fits = fit_responses([r for r in responses if r.name != "climb"])
     by_name = {f.name: f for f in fits}
     speed, yaw_rate = by_name["speed"], by_name["yaw_rate"]
-    climb_tau = by_name["climb"].tau_s if "climb" in by_name else speed.tau_s  # unused
+    lags = {"tau_speed_s": speed.tau_s, "tau_yaw_rate_s": yaw_rate.tau_s, "delay_s": delay_s}
+    if robot == "terrestrial":
+        unused_climb = {"climb_p_gain": 1.0, "climb_i_gain": 0.0}
+        model = VehicleModel(**lags, **unused_climb, max_accel_mps2=speed.accel)
+        return Identification(robot, model, delay_s, fits, None, None)
+    climb = fit_pi_loop(next(r for r in responses if r.name == "climb"), delay_s)
+    sink = fit_yaw_sink(sink_responses(seed), climb.p_gain, climb.i_gain, delay_s)
     model = VehicleModel(
-        tau_speed_s=speed.tau_s,
-        tau_climb_s=climb_tau,
-        tau_yaw_rate_s=yaw_rate.tau_s,
-        delay_s=delay_s,
-        max_accel_mps2=speed.accel,
+        **lags,
+        climb_p_gain=climb.p_gain,
+        climb_i_gain=climb.i_gain,
+        yaw_sink_mps=sink.drop_mps,
+        yaw_sink_onset_radps=sink.onset_radps,
+        yaw_sink_exponent=sink.exponent,
     )
-    return Identification(robot, model, delay_s, fits)
+    return Identification(robot, model, delay_s, fits, climb, sink)
 
 
 def identify_copter(seed: int = 1) -> VehicleModel:
@@ -371,6 +548,7 @@ def compare_trajectories(
     seconds: float = 10.0,
     model: VehicleModel | None = None,
     actions: Array | None = None,
+    sensors: SensorSuiteParams | None = None,
 ) -> Comparison:
     """Fly or drive both levels through the same actions from the same state.
 
@@ -379,10 +557,12 @@ def compare_trajectories(
     commander rate for one control period. The fast model (:class:`FastNavCore`, default
     :data:`policy.fast_env.MODELS`) starts from the true position, heading, forward speed,
     climb rate and yaw rate, and takes the same actions (default
-    :func:`action_sequence` of ``seed``).
+    :func:`action_sequence` of ``seed``). ``sensors``: the full stack's (default: the
+    simulation's; :func:`quiet_sensors` leaves the model's own error).
     """
     spec = TASKS[robot]
-    vehicle = hovering_copter(seed) if robot == "aerial" else ready_rover(seed)
+    start = hovering_copter if robot == "aerial" else ready_rover
+    vehicle = start(seed, sensors)
     steps = round(seconds / spec.control_period_s)
     if actions is None:
         actions = action_sequence(spec, steps, seed)
@@ -423,16 +603,30 @@ def main() -> None:
                 f"residual {100 * f.residual:.2f} % of the step; first-order lag alone: "
                 f"τ {f.lag_only_tau_s:.3f} s, residual {100 * f.lag_only_residual:.2f} %"
             )
+        if (loop := result.climb) is not None:
+            print(
+                f"  {loop.name:8s} PI kp {loop.p_gain:.3f} 1/s, ki {loop.i_gain:.3f} 1/s²: "
+                f"residual {100 * loop.residual:.2f} % of the step; first-order lag alone: "
+                f"τ {loop.lag_only_tau_s:.3f} s, residual {100 * loop.lag_only_residual:.2f} %"
+            )
+        if (sink := result.sink) is not None:
+            print(
+                f"  yaw sink {sink.drop_mps:.3f} m/s, onset {sink.onset_radps:.3f} rad/s, "
+                f"exponent {sink.exponent:.2f}: residual {100 * sink.residual:.2f} % of the "
+                "largest drop"
+            )
         for seed in (1, 2, 3):
             try:
                 c = compare_trajectories(robot, seed)
+                quiet = compare_trajectories(robot, seed, sensors=quiet_sensors())
             except RuntimeError as exc:
                 print(f"  fast vs full, 10 s, seed {seed}: {exc}")
                 continue
             est = float(np.max(np.linalg.norm(c.full_estimate - c.fast, axis=1)))
             print(
                 f"  fast vs full, 10 s, seed {seed}: max |truth − fast| "
-                f"{c.max_deviation_m:.3f} m (|estimate − fast| {est:.3f} m)"
+                f"{c.max_deviation_m:.3f} m (|estimate − fast| {est:.3f} m); noise-free "
+                f"sensors {quiet.max_deviation_m:.3f} m"
             )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import gymnasium as gym
@@ -12,7 +13,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import policy  # noqa: F401  (registers the envs)
 from policy.envs import AerialNavEnv, TerrestrialNavEnv
-from policy.fast_env import FastNavCore, FastNavVectorEnv
+from policy.fast_env import MODELS, FastNavCore, FastNavVectorEnv
 from policy.tasks import AERIAL, TERRESTRIAL, Outcome, Robot
 
 ENVS = [AerialNavEnv, TerrestrialNavEnv]
@@ -140,6 +141,59 @@ def test_aerial_altitude_limits() -> None:
         _core(env).position[0, 2] = _core(env).goal[0, 2] = z
         _core(env).climb[0] = climb
         assert _step(env, [0.0, climb, 0.0]) == (-20.0, True, False, Outcome.COLLISION)
+
+
+def _pi_climb(
+    kp: float, ki: float, command: float, delay_s: float, seconds: float
+) -> tuple[float, float]:
+    """The PI climb loop from rest, integrated finely by Euler: (climb rate, height)."""
+    dt = 1e-5
+    c = integral = height = 0.0
+    for k in range(round(seconds / dt)):
+        u = command if k * dt >= delay_s else 0.0
+        c_dot = kp * (u - c) + ki * integral
+        integral += (u - c) * dt
+        height += c * dt
+        c += c_dot * dt
+    return c, height
+
+
+def test_climb_loop_is_stepped_exactly() -> None:
+    """Climb rate and height over a control period match a fine integration of the PI
+    loop (dead time, overshoot and all), whatever the sub-steps."""
+    env = _crafted(AerialNavEnv)
+    core, model = _core(env), MODELS["aerial"]
+    z0 = core.position[0, 2]
+    env.step(np.array([0.0, 0.25, 0.0], dtype=np.float32))
+    climb, height = _pi_climb(model.climb_p_gain, model.climb_i_gain, 0.25, model.delay_s, 0.2)
+    assert core.climb[0] == pytest.approx(climb, abs=1e-4)
+    assert z0 - core.position[0, 2] == pytest.approx(height, abs=1e-5)
+    for _ in range(10):
+        env.step(np.array([0.0, 0.25, 0.0], dtype=np.float32))
+    assert core.climb[0] > 0.25  # a PI loop overshoots
+    coarse = FastNavCore(AERIAL, 1, model=dataclasses.replace(model, substep_s=0.01))
+    coarse.position[0] = [0.0, 0.0, -2.0]
+    coarse.advance(np.array([[0.0, 0.25, 0.0]]), np.ones(1, dtype=bool))
+    assert coarse.climb[0] == pytest.approx(climb, abs=1e-4)
+
+
+def test_yaw_sink() -> None:
+    """A new yaw-rate command drops the climb rate when it takes effect, by the model's
+    sink of the change, which saturates; the climb loop then recovers."""
+    model = MODELS["aerial"]
+    drops = model.yaw_sink(np.array([0.0, 0.5, -0.5, 1.0, 2.5, 5.0]))
+    assert drops[0] == 0.0 and drops[1] == drops[2] and 0 < drops[1] < drops[3]
+    assert drops[4] == drops[5] == pytest.approx(model.yaw_sink_mps)
+    env = _crafted(AerialNavEnv)
+    core = _core(env)
+    z0 = core.position[0, 2]
+    env.step(np.array([0.0, 0.0, 0.25], dtype=np.float32))  # yaw rate 0 -> 1.25 rad/s
+    assert core.climb[0] < -0.5 * model.yaw_sink_mps
+    assert core.position[0, 2] > z0  # it sank
+    for _ in range(25):
+        env.step(np.array([0.0, 0.0, 0.25], dtype=np.float32))
+    assert core.climb[0] == pytest.approx(0.0, abs=0.01)
+    assert core.position[0, 2] == pytest.approx(z0, abs=0.01)  # the integral won it back
 
 
 def test_vehicle_tracks_commands() -> None:
