@@ -279,9 +279,9 @@ def fit_yaw_sink(
     largest = max(float(np.max(r.y0 - r.y)) for r in responses)
 
     def error(p: Array) -> Array:
-        sink = VehicleModel(
-            1.0, 1.0, p_gain, i_gain, yaw_sink_mps=p[0], yaw_sink_onset_radps=p[1],
-            yaw_sink_exponent=p[2],
+        sink = VehicleModel(  # only the sink is used: the lags are placeholders
+            tau_speed_s=1.0, tau_yaw_rate_s=1.0, climb_p_gain=p_gain, climb_i_gain=i_gain,
+            yaw_sink_mps=p[0], yaw_sink_onset_radps=p[1], yaw_sink_exponent=p[2],
         )  # fmt: skip
         parts = []
         for r in responses:

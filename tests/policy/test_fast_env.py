@@ -171,10 +171,10 @@ def test_climb_loop_is_stepped_exactly() -> None:
     for _ in range(10):
         env.step(np.array([0.0, 0.25, 0.0], dtype=np.float32))
     assert core.climb[0] > 0.25  # a PI loop overshoots
-    coarse = FastNavCore(AERIAL, 1, model=dataclasses.replace(model, substep_s=0.01))
-    coarse.position[0] = [0.0, 0.0, -2.0]
-    coarse.advance(np.array([[0.0, 0.25, 0.0]]), np.ones(1, dtype=bool))
-    assert coarse.climb[0] == pytest.approx(climb, abs=1e-4)
+    finer = FastNavCore(AERIAL, 1, model=dataclasses.replace(model, substep_s=0.01))
+    finer.position[0] = [0.0, 0.0, -2.0]
+    finer.advance(np.array([[0.0, 0.25, 0.0]]), np.ones(1, dtype=bool))
+    assert finer.climb[0] == pytest.approx(climb, abs=1e-4)
 
 
 def test_yaw_sink() -> None:

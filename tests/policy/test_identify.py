@@ -66,8 +66,9 @@ def test_climb_loop_fit_recovers_gains() -> None:
 def test_yaw_sink_fit_recovers_the_sink() -> None:
     t = np.arange(1, 1001, dtype=np.float64) * 0.002
     truth = VehicleModel(
-        1.0, 1.0, 4.0, 2.0, yaw_sink_mps=0.1, yaw_sink_onset_radps=1.0, yaw_sink_exponent=2.5
-    )
+        tau_speed_s=1.0, tau_yaw_rate_s=1.0, climb_p_gain=4.0, climb_i_gain=2.0,
+        yaw_sink_mps=0.1, yaw_sink_onset_radps=1.0, yaw_sink_exponent=2.5,
+    )  # fmt: skip
     responses = []
     for change in (0.25, 0.5, 0.75, 1.0, 1.25, 2.5):
         drop = float(truth.yaw_sink(np.array(change)))
