@@ -329,19 +329,30 @@ def quiet_sensors() -> SensorSuiteParams:
     )  # fmt: skip
 
 
-def hovering_copter(seed: int, sensors: SensorSuiteParams | None = None) -> SimulatedVehicle:
-    """The copter at 2 m over :data:`COPTER_START_NED`, facing north, in OFFBOARD; sensors
-    as ``sensors`` (default: the simulation's)."""
-    world = load_world(AERIAL.default_world)
+def _powered_on(
+    kind: VehicleKind,
+    spec: TaskSpec,
+    start_ned: tuple[float, float],
+    seed: int,
+    sensors: SensorSuiteParams | None,
+) -> SimulatedVehicle:
+    """The full stack in the task's training world at ``start_ned``, facing north, just
+    powered on; sensors as ``sensors`` (default: the simulation's)."""
     config = VehicleConfig(
-        VehicleKind.COPTER,
-        world,
+        kind,
+        load_world(spec.default_world),
         seed=seed,
-        start_ned=COPTER_START_NED,
+        start_ned=start_ned,
         lidar_engine="numpy",
         sensors=sensors or SensorSuiteParams(),
     )
-    vehicle = SimulatedVehicle(config)
+    return SimulatedVehicle(config)
+
+
+def hovering_copter(seed: int, sensors: SensorSuiteParams | None = None) -> SimulatedVehicle:
+    """The copter at 2 m over :data:`COPTER_START_NED`, facing north, in OFFBOARD; sensors
+    as ``sensors`` (default: the simulation's)."""
+    vehicle = _powered_on(VehicleKind.COPTER, AERIAL, COPTER_START_NED, seed, sensors)
     vehicle.run(3.0)  # the estimator aligns at rest
     if not (vehicle.commander.arm().accepted and vehicle.commander.takeoff(2.0).accepted):
         raise RuntimeError("the copter refused to arm or take off")
@@ -356,16 +367,7 @@ def hovering_copter(seed: int, sensors: SensorSuiteParams | None = None) -> Simu
 def ready_rover(seed: int, sensors: SensorSuiteParams | None = None) -> SimulatedVehicle:
     """The rover at :data:`ROVER_START_NED` facing north, armed, at rest in OFFBOARD;
     sensors as ``sensors`` (default: the simulation's)."""
-    world = load_world(TERRESTRIAL.default_world)
-    config = VehicleConfig(
-        VehicleKind.ROVER,
-        world,
-        seed=seed,
-        start_ned=ROVER_START_NED,
-        lidar_engine="numpy",
-        sensors=sensors or SensorSuiteParams(),
-    )
-    vehicle = SimulatedVehicle(config)
+    vehicle = _powered_on(VehicleKind.ROVER, TERRESTRIAL, ROVER_START_NED, seed, sensors)
     waited = 0.0
     while not vehicle.commander.arm().accepted:  # a fresh GPS needs a moment for a fix
         if waited > 20.0:
