@@ -13,6 +13,10 @@ and 8, so :func:`preset` takes it as an argument.
   run): Fujimoto's networks and rates, more exploration noise, one learning step per 8
   transitions. With it the aerial task is learnt in minutes where the one-env protocol of
   the paper's budget is not (docs/policy.md has the numbers).
+- ``aerial-fujimoto``: the ``vector`` preset's networks, rates and exploration under the
+  ``aerial`` preset's protocol (one env, learning after 1024 transitions, one learning
+  step per env step): at the paper's budget of 500 episodes it learns the aerial task,
+  which the ``aerial`` preset does not (docs/RESULTS.md).
 - ``fujimoto``: the reference TD3 code of Fujimoto et al. (``TD3.py``, ``main.py``; the
   ICML 2018 paper itself used 400-300 networks), for comparison.
 - ``sb3``: Stable-Baselines3's ``TD3`` defaults, for comparison.
@@ -111,6 +115,24 @@ PRESETS: dict[str, dict[str, Sourced]] = {
         ),
         "loss": Sourced("mse", _FUJIMOTO),
         "terminal_on_timeout": Sourced(True, "the paper's Eq. 1 and 2: a timeout is r_collide"),
+    },
+    "aerial-fujimoto": {
+        "hidden_sizes": Sourced((256, 256), _FUJIMOTO),
+        "actor_lr": Sourced(3e-4, _FUJIMOTO),
+        "critic_lr": Sourced(3e-4, _FUJIMOTO),
+        "tau": Sourced(0.005, _FUJIMOTO),
+        "gamma": Sourced(0.99, _FUJIMOTO),
+        "batch_size": Sourced(256, _FUJIMOTO),
+        "buffer_size": Sourced(1_000_000, _FUJIMOTO),
+        "exploration_noise": Sourced("gaussian", _FUJIMOTO),
+        "exploration_sigma": Sourced(0.2, f"{_OURS}: the vector preset's"),
+        "policy_noise": Sourced(0.2, _FUJIMOTO),
+        "noise_clip": Sourced(0.5, _FUJIMOTO),
+        "learning_starts": Sourced(1024, f"{_AUTHORS_A}: learning after 1024 transitions"),
+        "start_steps": Sourced(1024, "the paper's Algorithm 1: one start_steps for both"),
+        "gradient_steps": Sourced(1, "the paper's Algorithm 1: one learning step per env step"),
+        "loss": Sourced("mse", _FUJIMOTO),
+        "terminal_on_timeout": Sourced(True, "the paper's Eq. 1: a timeout is r_collide"),
     },
     "fujimoto": {
         "hidden_sizes": Sourced((256, 256), _FUJIMOTO),

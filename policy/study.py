@@ -230,6 +230,8 @@ class StudyConfig:
     fidelity: Fidelity = "fast"
     worlds: WorldsMode = "paper"
     hidden_matmul: str = "float32"
+    preset: str | None = None
+    """TD3 preset (:data:`policy.presets.PRESETS`) of every run; ``None``: each robot's."""
 
     def __post_init__(self) -> None:
         if not self.robots or any(r not in TASKS for r in self.robots):
@@ -246,6 +248,11 @@ class StudyConfig:
             raise ValueError(f"worlds must be paper or procedural, got {self.worlds!r}")
         if self.hidden_matmul not in HIDDEN_MATMULS:
             raise ValueError(f"hidden_matmul must be one of {HIDDEN_MATMULS}")
+        if self.preset is not None:
+            from policy.presets import PRESETS  # torch: only when a preset is named
+
+            if self.preset not in PRESETS:
+                raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {self.preset!r}")
 
     def fingerprint(self) -> dict[str, Any]:
         """What every run of one study directory must share."""
@@ -254,6 +261,7 @@ class StudyConfig:
             "fidelity": self.fidelity,
             "worlds": self.worlds,
             "hidden_matmul": self.hidden_matmul,
+            "preset": self.preset,
         }
 
     def eval_episodes(self) -> int:
@@ -323,6 +331,7 @@ def plan_runs(config: StudyConfig, out_dir: Path, command: str = "") -> list[Run
                     episodes=BUDGET_EPISODES[config.budget][robot],
                     world=world,
                     fidelity=config.fidelity,
+                    preset=config.preset,
                     overrides=_overrides(config, robot),
                     checkpoint_every=CHECKPOINT_EVERY[config.budget],
                     threads=1,
@@ -638,8 +647,9 @@ def _check_config(out_dir: Path, config: StudyConfig) -> None:
     path = out_dir / CONFIG_NAME
     mine = config.fingerprint()
     if path.exists():
-        # Studies from before the precision option ran in fp32.
-        saved = {"hidden_matmul": "float32", **json.loads(path.read_text())}
+        # Studies from before the precision and preset options ran in fp32, each robot
+        # with its own preset.
+        saved = {"hidden_matmul": "float32", "preset": None, **json.loads(path.read_text())}
         if saved != mine:
             raise ValueError(
                 f"{out_dir} holds a study with {saved}; this one has {mine}: use another --out"
@@ -1155,7 +1165,8 @@ def _report_markdown(
         "",
         f"- robots {', '.join(config.robots)}; η {', '.join(map(str, config.etas))}; "
         f"{_count(config.seeds, 'seed')} (0–{config.seeds - 1}); {config.fidelity} fidelity; "
-        f"hidden layers' learning-step matmuls in {config.hidden_matmul}",
+        f"hidden layers' learning-step matmuls in {config.hidden_matmul}; TD3 preset "
+        + (f"`{config.preset}` for every robot" if config.preset else "each robot's own"),
         f"- budget `{config.budget}`: {episodes} training episodes per run"
         + (f"; TD3 overrides: {_overrides_text(config)}" if config.budget != "paper" else ""),
         f"- evaluation: {config.eval_episodes()} fixed episodes per actor and condition "
@@ -1285,6 +1296,10 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         default="float32",
         help="hidden layers' matmul operands in the learning step (bfloat16: faster)",
     )
+    parser.add_argument(
+        "--preset",
+        help="TD3 preset of every run (policy/presets.py; default: each robot's)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--out", type=Path, required=True, help="study directory (re-run to resume it)"
@@ -1315,6 +1330,7 @@ def run_from_args(args: argparse.Namespace, *, command: str | None = None) -> in
             fidelity=args.fidelity,
             worlds=args.worlds,
             hidden_matmul=args.hidden_matmul,
+            preset=args.preset,
         )
         result = run_study(
             config,

@@ -170,10 +170,12 @@ def test_a_second_invocation_skips_finished_runs(tiny_study: Path) -> None:
     assert run_from_args(_parse(["--budget", "quick", "--out", str(out)])) == 2
     bf16 = _parse([*TINY_ARGS, "--hidden-matmul", "bfloat16", "--out", str(out)])
     assert run_from_args(bf16) == 2
-    # A study directory from before the precision option is an fp32 one.
+    assert run_from_args(_parse([*TINY_ARGS, "--preset", "sb3", "--out", str(out)])) == 2
+    # A study directory from before the precision and preset options is an fp32 one with
+    # each robot's own preset.
     saved = json.loads((out / CONFIG_NAME).read_text())
     (out / CONFIG_NAME).write_text(
-        json.dumps({k: v for k, v in saved.items() if k != "hidden_matmul"})
+        json.dumps({k: v for k, v in saved.items() if k not in ("hidden_matmul", "preset")})
     )
     assert run_study(config, out, jobs=2, progress=False).ran == []
 
@@ -203,6 +205,19 @@ def test_the_matmul_precision_reaches_every_run(tmp_path: Path) -> None:
     fp32 = plan_runs(dataclasses.replace(config, hidden_matmul="float32"), tmp_path)
     assert {spec.settings.td3_config().hidden_matmul for spec in fp32} == {"float32"}
     assert all("hidden_matmul" not in spec.settings.overrides for spec in fp32)
+
+
+def test_a_named_preset_reaches_every_run_and_the_default_is_each_robots(
+    tmp_path: Path,
+) -> None:
+    config = StudyConfig(robots=ROBOTS, etas=ETAS, seeds=1, preset="aerial-fujimoto")
+    named = {spec.settings.td3_config().hidden_sizes for spec in plan_runs(config, tmp_path)}
+    assert named == {(256, 256)}
+    default = plan_runs(dataclasses.replace(config, preset=None), tmp_path)
+    sizes = {spec.settings.robot: spec.settings.td3_config().hidden_sizes for spec in default}
+    assert sizes == {"aerial": (512, 512), "terrestrial": (400, 300)}
+    with pytest.raises(ValueError, match="preset"):
+        StudyConfig(preset="submarine")
 
 
 def test_interrupted_runs_resume_or_restart(tmp_path: Path) -> None:
