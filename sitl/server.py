@@ -46,6 +46,11 @@ from sitl.vehicle import SimulatedVehicle
 
 STEPS_PER_TICK = 5
 """Physics steps between two service ticks: 10 ms of sim time."""
+CATCH_UP_LIMIT_S = 0.02
+"""The most wall-clock time a paced SITL makes up after falling behind [s]. Beyond it the
+pace starts again from now: a sim racing to catch up would run faster than ``speedup``,
+and a peer that paused meanwhile would miss more than ``speedup`` × its pause of vehicle
+time (an offboard stream keyed to the vehicle's clock then looks lost to the vehicle)."""
 MAX_DATAGRAM = 65_535
 
 
@@ -355,7 +360,8 @@ class SitlServer:
         """Serve until ``duration_s`` of sim time has passed or ``should_stop()``."""
         vehicle = self.vehicle
         start_sim = vehicle.clock.now_s
-        start_wall = time.monotonic()
+        # The pace: sim time `pace_sim` at wall time `pace_wall`, then `speedup` × wall.
+        pace_sim, pace_wall = start_sim, time.monotonic()
         sockets: list[Any] = list(self.links)
         while not should_stop():
             if duration_s is not None and vehicle.clock.now_s - start_sim >= duration_s:
@@ -363,7 +369,12 @@ class SitlServer:
             if self.speedup is None:
                 allowed = math.inf
             else:
-                allowed = start_sim + (time.monotonic() - start_wall) * self.speedup
+                now_wall = time.monotonic()
+                allowed = pace_sim + (now_wall - pace_wall) * self.speedup
+                limit = CATCH_UP_LIMIT_S * self.speedup
+                if allowed - vehicle.clock.now_s > limit:
+                    pace_sim, pace_wall = vehicle.clock.now_s + limit, now_wall
+                    allowed = pace_sim
             steps = 0
             while steps < STEPS_PER_TICK and vehicle.clock.now_s < allowed:
                 vehicle.step()
