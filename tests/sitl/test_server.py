@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import types
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -30,7 +31,9 @@ class FakeWall:
 
 
 @pytest.fixture()
-def rover_server(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[SitlServer, FakeWall]:
+def rover_server(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> Iterator[tuple[SitlServer, FakeWall]]:
     vehicle = SimulatedVehicle(
         VehicleConfig(VehicleKind.ROVER, load_world("terrestrial-train"), seed=0,
                       params_path=tmp_path / "params.json")
