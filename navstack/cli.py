@@ -92,6 +92,7 @@ def _command_line() -> str:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from policy.precision import matmul_overrides
     from policy.tasks import PAPER_EPISODES
     from policy.train import TrainSettings, train
 
@@ -112,9 +113,7 @@ def _train(args: argparse.Namespace) -> int:
             checkpoint_every=args.checkpoint_every,
             threads=args.threads,
             envs=args.envs,
-            overrides={}
-            if args.hidden_matmul == "float32"
-            else {"hidden_matmul": args.hidden_matmul},
+            overrides=matmul_overrides(args.hidden_matmul),
         )
         result = train(settings, out, resume=args.resume is not None, command=_command_line())
     except ValueError as exc:  # bad settings, or a resume with other settings than the run's

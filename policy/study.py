@@ -71,7 +71,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from policy.envs import FIDELITIES, Fidelity
-from policy.precision import HIDDEN_MATMULS
+from policy.precision import HIDDEN_MATMULS, matmul_overrides
 from policy.stats import bootstrap_ci, iqm, wilson_interval
 
 if TYPE_CHECKING:
@@ -286,11 +286,8 @@ def _procedural_file(out_dir: Path, robot: Robot, seed: int) -> Path:
 
 
 def _overrides(config: StudyConfig, robot: Robot) -> dict[str, Any]:
-    """The TD3 overrides of a run: its budget's, and the matmul precision if not fp32."""
-    overrides = dict(BUDGET_OVERRIDES[config.budget][robot])
-    if config.hidden_matmul != "float32":
-        overrides["hidden_matmul"] = config.hidden_matmul
-    return overrides
+    """The TD3 overrides of a run: its budget's and its matmul precision's."""
+    return {**BUDGET_OVERRIDES[config.budget][robot], **matmul_overrides(config.hidden_matmul)}
 
 
 def plan_runs(config: StudyConfig, out_dir: Path, command: str = "") -> list[RunSpec]:
