@@ -616,17 +616,21 @@ class _Stack:
             torch.randn(ws.noise.shape[1:], generator=generator, out=ws.noise[k])
         ws.noise.mul_(hyper.policy_noise).clamp_(-hyper.noise_clip, hyper.noise_clip)
         bf16 = ws.bf16 if hyper.hidden_matmul == "bfloat16" else None
-        next_actions = _actor_forward(self.actor_target_layers, batch.next_obs, ws.actor_out, bf16)
+        next_actions = _forward(
+            self.actor_target_layers, batch.next_obs, ws.actor_out, bf16, tanh_output=True
+        )
         next_actions.add_(ws.noise).clamp_(-1.0, 1.0)
         ws.critic_in[..., :obs_dim].copy_(batch.next_obs[:, None])
         ws.critic_in[..., obs_dim:].copy_(next_actions[:, None])
-        next_q = _critic_forward(self.critic_target_layers, ws.critic_in_heads, ws.critic_out, bf16)
+        next_q = _forward(
+            self.critic_target_layers, ws.critic_in_heads, ws.critic_out, bf16, tanh_output=False
+        )
         y = torch.amin(next_q.view(K, 2, B), dim=1, out=ws.target)
         y.mul_(1.0 - batch.dones).mul_(hyper.gamma).add_(batch.rewards)
 
         # Critics: one gradient step on Σ_i mean_batch ℓ(Q_θi(s, a), y).
         ws.critic_in.copy_(obs_actions[:, None])
-        q = _critic_forward(self.critic_layers, ws.critic_in_heads, ws.critic_out, bf16)
+        q = _forward(self.critic_layers, ws.critic_in_heads, ws.critic_out, bf16, tanh_output=False)
         error = torch.sub(q.view(K, 2, B), y[:, None], out=ws.critic_error)
         critic_loss = None
         if report:
@@ -666,10 +670,10 @@ class _Stack:
         B, obs_dim = obs.shape[1:]
         ws = self.workspace(B, obs_dim)
         bf16 = ws.bf16 if hyper.hidden_matmul == "bfloat16" else None
-        actions = _actor_forward(self.actor_layers, obs, ws.actor_out, bf16)
+        actions = _forward(self.actor_layers, obs, ws.actor_out, bf16, tanh_output=True)
         ws.actor_in[..., :obs_dim].copy_(obs)
         ws.actor_in[..., obs_dim:].copy_(actions)
-        q1 = _critic_forward(self.q1_layers, ws.actor_in, ws.q1_out, bf16)
+        q1 = _forward(self.q1_layers, ws.actor_in, ws.q1_out, bf16, tanh_output=False)
         actor_loss = q1.mean(dim=(1, 2)).neg_()
         # ∂(−mean Q_θ1)/∂a back through the critic's layers, to the action columns.
         grad = ws.q1_grad_out  # −1/B everywhere
@@ -842,32 +846,24 @@ def _hidden(i: int, layers: int, bf16: _Bf16Operands | None) -> _Bf16Operands | 
     return bf16 if 0 < i < layers - 1 else None
 
 
-def _actor_forward(
+def _forward(
     layers: list[tuple[Tensor, Tensor]],
     x: Tensor,
     outs: list[Tensor],
     bf16: _Bf16Operands | None = None,
+    *,
+    tanh_output: bool,
 ) -> Tensor:
-    """μ of every member, ``(K, B, action_dim)``; layer outputs into ``outs``."""
-    n = len(layers)
-    for i, (weight, bias) in enumerate(layers):
-        x = _bmm(x, weight, outs[i], bias, _hidden(i, n, bf16))
-        x = x.relu_() if i < n - 1 else x.tanh_()
-    return x
-
-
-def _critic_forward(
-    layers: list[tuple[Tensor, Tensor]],
-    x: Tensor,
-    outs: list[Tensor],
-    bf16: _Bf16Operands | None = None,
-) -> Tensor:
-    """Q of every head, ``(heads, B, 1)``; layer outputs into ``outs``."""
+    """Every member's network on ``x``, layer outputs into ``outs``: ReLU hidden layers and
+    a tanh output (the actors' μ, ``(K, B, action_dim)``) or a linear one (the critics' Q,
+    ``(heads, B, 1)``)."""
     n = len(layers)
     for i, (weight, bias) in enumerate(layers):
         x = _bmm(x, weight, outs[i], bias, _hidden(i, n, bf16))
         if i < n - 1:
             x = x.relu_()
+        elif tanh_output:
+            x = x.tanh_()
     return x
 
 
