@@ -78,7 +78,7 @@ def test_px4_custom_mode_encoding() -> None:
 )
 def test_arming_is_refused_with_a_reason(changes: dict[str, object], reason: str) -> None:
     commander = Commander(VehicleKind.COPTER)
-    commander.update(nav(0, **changes))
+    commander.update(nav(0, 0.0, **changes))
     result = commander.arm()
     assert not result.accepted and result.reason == reason
     assert not commander.armed

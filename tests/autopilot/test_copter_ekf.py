@@ -213,7 +213,9 @@ def test_noise_free_imu_dead_reckons_the_truth() -> None:
     truth = copter_flight(3, 60.0)
     ekf = CopterEkf(matched_params(), GEO)
     start = truth.state(0)
-    ekf.initialise(0, start.position_ned, start.velocity_ned, start.quaternion)
+    ekf.initialise(
+        0, start.position_ned.tolist(), start.velocity_ned.tolist(), start.quaternion.tolist()
+    )
     for state in list(truth)[2::2]:  # 250 Hz
         ekf.predict(ImuSample(state.time_us, state.specific_force_frd, state.angular_velocity_frd))
     end = truth.state(len(truth) - 1)
@@ -495,9 +497,9 @@ def test_explicit_initialisation_in_flight_converges() -> None:
     # A deliberately wrong start, within the default covariance's reach.
     ekf.initialise(
         state.time_us,
-        state.position_ned + np.array([0.3, -0.3, 0.2]),
-        state.velocity_ned + np.array([0.2, 0.0, 0.0]),
-        state.quaternion,
+        (state.position_ned + np.array([0.3, -0.3, 0.2])).tolist(),
+        (state.velocity_ned + np.array([0.2, 0.0, 0.0])).tolist(),
+        state.quaternion.tolist(),
     )
     for truth_state, sample in rig.samples(truth):
         if truth_state.time_us > state.time_us:

@@ -74,10 +74,10 @@ class Flight:
             s = self.quad.state()
             commands = self.controller.update(
                 DT,
-                s.position_ned,
-                s.velocity_ned,
-                s.quaternion,
-                s.angular_velocity_frd,
+                s.position_ned.tolist(),
+                s.velocity_ned.tolist(),
+                s.quaternion.tolist(),
+                s.angular_velocity_frd.tolist(),
                 setpoint,
                 landed=s.on_ground,
             )

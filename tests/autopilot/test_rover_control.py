@@ -172,7 +172,7 @@ def _guided_drive(target_ne: tuple[float, float], seconds: float) -> Rover:
     for _ in range(round(seconds * drive.rate_hz)):
         state = drive.rover.state()
         yaw = euler_from_quat(state.quaternion)[2]
-        command = rover_guidance(setpoint, state.position_ned, yaw, params)
+        command = rover_guidance(setpoint, state.position_ned.tolist(), yaw, params)
         drive.rover.set_wheel_commands(
             drive.controller.update(
                 1 / drive.rate_hz, drive.rover.speed_mps, drive.rover.yaw_rate_rad_s, yaw, command

@@ -40,6 +40,7 @@ from pathlib import Path
 import pytest
 
 from tests.interop.harness import (
+    ParamInfo,
     copter_registry,
     fetch_params,
     mavlink,
@@ -103,7 +104,7 @@ def oversized(frame: bytes, rng: random.Random, valid_crc: bool) -> bytes:
 class Plan:
     """The frames to send, by kind, and which of them are meant to decode."""
 
-    def __init__(self, sysid: int, rng: random.Random, params: dict[str, object]) -> None:
+    def __init__(self, sysid: int, rng: random.Random, params: dict[str, ParamInfo]) -> None:
         self.sysid = sysid
         self.rng = rng
         self.frames: list[tuple[str, bytes]] = []
@@ -112,9 +113,9 @@ class Plan:
         self.absurd = Frames(ABSURD_SRC)
         self.wrong = Frames(WRONG_TARGET_SRC)
         self.garbage = Frames(GARBAGE_SRC)
-        self.float_params = [n for n, p in params.items() if p.kind is float]  # type: ignore[attr-defined]
-        self.int_params = [n for n, p in params.items() if p.kind is not float]  # type: ignore[attr-defined]
-        self.bounded = [(n, p) for n, p in params.items() if p.maximum is not None]  # type: ignore[attr-defined]
+        self.float_params = [n for n, p in params.items() if p.kind is float]
+        self.int_params = [n for n, p in params.items() if p.kind is not float]
+        self.bounded = [(n, p) for n, p in params.items() if p.maximum is not None]
 
     def add(self, kind: str, frame: bytes, valid: bool) -> None:
         self.frames.append((kind, frame))
@@ -269,8 +270,9 @@ class Plan:
             value, kind = 1.0, r.choice((1, 2, 3, 4, 5, 7, 8, 10, 0, 255))
         elif how == 3:  # above its maximum
             name, info = r.choice(self.bounded)
-            top = float(info.maximum)  # type: ignore[attr-defined]
-            if info.kind is float:  # type: ignore[attr-defined]
+            assert info.maximum is not None  # self.bounded holds only these
+            top = float(info.maximum)
+            if info.kind is float:
                 value, kind = top + 1 + abs(top) * r.uniform(0.1, 1e6), real32
             else:
                 value, kind = struct.unpack("<f", struct.pack("<i", int(top) + 1))[0], int32
@@ -409,9 +411,9 @@ class Plan:
         if kind == "absurd PARAM_SET":
             return self.absurd.pack(self.absurd_param())
         if kind == "absurd MISSION_*":
-            return self.absurd.pack(self.absurd_mission())  # type: ignore[arg-type]
+            return self.absurd.pack(self.absurd_mission())
         if kind == "wrong target":
-            return self.wrong.pack(self.dangerous(*self.wrong_target()))  # type: ignore[arg-type]
+            return self.wrong.pack(self.dangerous(*self.wrong_target()))
         if kind == "harmless (reads, odd messages)":
             return self.garbage.pack(self.harmless())
         if kind == "random bytes":
@@ -553,9 +555,7 @@ def test_fuzz_100k_frames_while_hovering(tmp_path: Path) -> None:
                 acks[(msg.target_system, msg.result)] += 1  # type: ignore[attr-defined]
 
         gcs.on_message.append(record)
-        api.on_message.append(
-            lambda msg: record(msg) if msg.get_type() == "COMMAND_ACK" else None  # type: ignore[attr-defined]
-        )
+        api.on_message.append(lambda msg: record(msg) if msg.get_type() == "COMMAND_ACK" else None)
         probes_sent, last_probe, probe_every_s = 0, 0.0, 0.15  # 0.6 s of sim time at 4x
 
         started = time.monotonic()

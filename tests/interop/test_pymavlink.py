@@ -139,7 +139,9 @@ HOME_LAT, HOME_LON = 47.397742, 8.545594  # navstack's default GeoReference (PX4
 def mission_items(target: int) -> list[object]:
     f = mavlink
 
-    def item(seq: int, frame: int, command: int, p: tuple[float, ...], x: int, y: int, z: float):
+    def item(
+        seq: int, frame: int, command: int, p: tuple[float, ...], x: int, y: int, z: float
+    ) -> object:
         return f.MAVLink_mission_item_int_message(
             target, 1, seq, frame, command, 0, 1, *p, x, y, z, f.MAV_MISSION_TYPE_MISSION
         )

@@ -36,7 +36,7 @@ def test_telemetry_observation_equals_the_envs(
         obs, *_ = env.step(rng.uniform(*env.task.action_bounds()).astype(np.float32))
     assert env.full is not None
     vehicle, spec = env.full.vehicle, env.task
-    telemetry = Telemetry(vehicle, None)  # type: ignore[arg-type]
+    telemetry = Telemetry(vehicle, None)
     position = _over_the_wire(telemetry.local_position_ned())
     attitude = _over_the_wire(telemetry.attitude())
     scan = _over_the_wire(telemetry.obstacle_distance())
@@ -57,7 +57,7 @@ def test_obstacle_distance_layout_is_checked() -> None:
     env = TerrestrialNavEnv(fidelity="full")
     env.reset(seed=1)
     assert env.full is not None
-    scan = _over_the_wire(Telemetry(env.full.vehicle, None).obstacle_distance())  # type: ignore[arg-type]
+    scan = _over_the_wire(Telemetry(env.full.vehicle, None).obstacle_distance())
     ranges = ranges_from_obstacle_distance(scan, TERRESTRIAL)
     assert ranges.shape == (10,) and np.all(ranges <= TERRESTRIAL.lidar.max_range_m)
     with pytest.raises(ValueError, match="fewer than the task's 20 beams"):

@@ -20,8 +20,9 @@ from policy.td3 import TD3
 from policy.train import CSV_FIELDS, TrainSettings, make_env, train, train_group
 from sitl.world import SpawnRules, World
 
+TINY_START_STEPS = 150
 TINY = {
-    "start_steps": 150,
+    "start_steps": TINY_START_STEPS,
     "learning_starts": 150,
     "hidden_sizes": (32, 32),
     "batch_size": 32,
@@ -59,7 +60,7 @@ def test_train_writes_the_run(tmp_path: Path) -> None:
     assert list(rows[0]) == [f for f in CSV_FIELDS if f != "wall_s"]
     assert {r["outcome"] for r in rows} <= {"success", "collision", "timeout"}
     assert int(rows[-1]["env_steps"]) == result.env_steps
-    assert result.learning_steps == result.env_steps - TINY["start_steps"] + 1
+    assert result.learning_steps == result.env_steps - TINY_START_STEPS + 1
     assert any(p.name.startswith("events") for p in (out / "tensorboard").iterdir())
     policy = load_policy(out / "final_actor.pt", robot="terrestrial")
     assert policy.training.eta == 2 and policy.training.seed == 3

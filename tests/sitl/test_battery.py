@@ -28,8 +28,8 @@ def test_voltage_sags_with_charge_and_load() -> None:
 
 def test_rotor_power_follows_momentum_theory() -> None:
     battery = Battery()
-    hover = battery.rotor_power_w(np.full(4, 1.5 * 9.81 / 4), 1.225)
-    double = battery.rotor_power_w(np.full(4, 2 * 1.5 * 9.81 / 4), 1.225)
+    hover = battery.rotor_power_w(np.full(4, 1.5 * 9.81 / 4).tolist(), 1.225)
+    double = battery.rotor_power_w(np.full(4, 2 * 1.5 * 9.81 / 4).tolist(), 1.225)
     assert double / hover == pytest.approx(2**1.5)
     assert 100 < hover < 250  # a 1.5 kg quad hovers on 100-250 W
 

@@ -1,5 +1,7 @@
 """One clock, seeded randomness: same seed, bit-identical runs; another seed, other noise."""
 
+from typing import Protocol
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -20,8 +22,20 @@ from sitl.sensors import (
     Magnetometer,
     MagParams,
 )
+from sitl.state import VehicleState
 from sitl.wind import Wind, WindParams
 from sitl.world import load_world
+
+
+class Sample(Protocol):
+    @property
+    def time_us(self) -> int: ...
+
+
+class Sensor(Protocol):
+    """What :func:`fly` polls: every sensor that samples the truth alone."""
+
+    def poll(self, state: VehicleState) -> Sample | None: ...
 
 
 def fly(seed: int, seconds: float = 3.0) -> dict[str, NDArray[np.float64]]:
@@ -30,7 +44,7 @@ def fly(seed: int, seconds: float = 3.0) -> dict[str, NDArray[np.float64]]:
     wind = Wind(WindParams((1.0, 0.5, 0.0), 2.0, (0.8, 0.8, 0.3)), rng=rng_stream(seed, "wind"))
     copter = Multirotor(clock=clock, wind=wind)
     copter.reset(np.array([0.0, 0.0, -2.0]), 0.3, throttle=np.full(4, copter.hover_throttle))
-    sensors = {
+    sensors: dict[str, Sensor] = {
         "imu": Imu(ImuParams(), rng_stream(seed, "imu")),
         "gps": Gps(GpsParams(), rng_stream(seed, "gps"), geo),
         "baro": Barometer(BaroParams(), rng_stream(seed, "baro"), geo),

@@ -1,11 +1,15 @@
 """The numpy and pybullet geometry engines agree on the same worlds."""
 
+from collections.abc import Iterator
+
 import numpy as np
 import pytest
 from numpy.typing import NDArray
 
 from sitl.geometry import BulletGeometry, NumpyGeometry
 from sitl.world import load_world, parse_world, world_names
+
+Engines = tuple[NumpyGeometry, BulletGeometry]
 
 TOLERANCE_M = 1e-3
 MAX_RANGE_M = 10.0
@@ -27,14 +31,14 @@ def random_free_rays(
 
 
 @pytest.fixture(scope="module", params=world_names())
-def engines(request: pytest.FixtureRequest):
+def engines(request: pytest.FixtureRequest) -> Iterator[Engines]:
     world = load_world(request.param)
     bullet = BulletGeometry(world)
     yield NumpyGeometry(world), bullet
     bullet.close()
 
 
-def test_ten_thousand_random_rays_agree_to_a_millimetre(engines) -> None:
+def test_ten_thousand_random_rays_agree_to_a_millimetre(engines: Engines) -> None:
     numpy_engine, bullet_engine = engines
     origins, directions = random_free_rays(numpy_engine, 10_000, seed=0)
     ours = numpy_engine.cast_rays(origins, directions, MAX_RANGE_M)
@@ -56,7 +60,7 @@ def test_ten_thousand_random_rays_agree_to_a_millimetre(engines) -> None:
     assert differ.sum() <= 10  # grazes are rare, not a hidden systematic error
 
 
-def test_clearance_agrees_in_free_space(engines) -> None:
+def test_clearance_agrees_in_free_space(engines: Engines) -> None:
     numpy_engine, bullet_engine = engines
     points, _ = random_free_rays(numpy_engine, 100, seed=1)
     ours = numpy_engine.clearance(points)
@@ -112,7 +116,7 @@ def test_rotated_box_is_rotated_the_same_way_in_both_engines() -> None:
         bullet_engine.close()
 
 
-def test_horizontal_fans_agree_with_general_rays_and_bullet(engines) -> None:
+def test_horizontal_fans_agree_with_general_rays_and_bullet(engines: Engines) -> None:
     """The LIDAR fast path (:meth:`NumpyGeometry.cast_fans`): the general caster's answer
     to rounding, and pybullet's to a millimetre, from anywhere in and above the arena,
     including beams exactly parallel to the walls (handed to the general caster)."""

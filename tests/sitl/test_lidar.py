@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.rotation import dcm_from_quat, quat_from_euler
+from autopilot.rotation import Quaternion, dcm_from_quat, quat_from_euler
 from sitl.geometry import NumpyGeometry
 from sitl.lidar import AERIAL_LIDAR, TERRESTRIAL_LIDAR, Lidar, LidarParams
 from sitl.state import VehicleState
@@ -90,14 +90,17 @@ def test_noise_sigma_and_seeding() -> None:
     assert not np.array_equal(other[0], samples[0])
 
 
+def random_attitude(rng: np.random.Generator) -> Quaternion:
+    """Roll and pitch within ±0.2 rad, any yaw within ±3 rad (drawn in that order)."""
+    roll, pitch = rng.uniform(-0.2, 0.2, 2)
+    return quat_from_euler(roll, pitch, rng.uniform(-3, 3))
+
+
 def test_batched_scan_equals_one_at_a_time() -> None:
     lidar = lidar_in("aerial-train", noiseless(AERIAL_LIDAR))
     rng = np.random.default_rng(3)
     positions = np.column_stack([rng.uniform(-4, 4, (32, 2)), -rng.uniform(0.5, 4, 32)])
-    rotations = np.stack(
-        [dcm_from_quat(quat_from_euler(*rng.uniform(-0.2, 0.2, 2), rng.uniform(-3, 3)))
-         for _ in range(32)]
-    )  # fmt: skip
+    rotations = np.stack([dcm_from_quat(random_attitude(rng)) for _ in range(32)])
     batched = lidar.scan(positions, rotations)
     singles = np.stack(
         [lidar.scan(positions[i : i + 1], rotations[i : i + 1])[0] for i in range(32)]

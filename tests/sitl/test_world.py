@@ -1,11 +1,14 @@
 """Worlds as data: the shipped arenas, parsing errors, procedural generation, spawning."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from sitl.world import (
     Box,
     Cylinder,
+    Robot,
     WorldError,
     load_world,
     parse_world,
@@ -94,7 +97,7 @@ def test_invalid_toml_and_infeasible_worlds_are_rejected() -> None:
         parse_world(crowded, "crowded.toml")
 
 
-def test_load_world_by_path_and_unknown_name(tmp_path) -> None:
+def test_load_world_by_path_and_unknown_name(tmp_path: Path) -> None:
     path = tmp_path / "mine.toml"
     path.write_text(VALID)
     assert load_world(path).boxes == (Box(1.0, 1.0, 0.25, 0.25, 0.0, 0.5),)
@@ -143,7 +146,7 @@ def test_clearance_of_cylinder_box_and_walls() -> None:
 
 
 @pytest.mark.parametrize("robot", ["aerial", "terrestrial"])
-def test_procedural_worlds_are_seeded_varied_and_feasible(robot: str) -> None:
+def test_procedural_worlds_are_seeded_varied_and_feasible(robot: Robot) -> None:
     worlds = [procedural_world(seed, robot) for seed in range(20)]
     assert procedural_world(3, robot) == worlds[3]
     layouts = {w.obstacles for w in worlds}

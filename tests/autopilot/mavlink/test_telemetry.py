@@ -67,7 +67,7 @@ class NoTruth(SimulatedVehicle):
     """A source without ground truth (a real vehicle)."""
 
     @property
-    def truth(self) -> VehicleState | None:
+    def truth(self) -> VehicleState | None:  # type: ignore[override]  # a real vehicle has none
         return None
 
 
