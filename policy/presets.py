@@ -50,6 +50,36 @@ _FUJIMOTO = "Fujimoto et al.'s TD3 code (TD3.py, main.py)"
 _SB3 = "Stable-Baselines3 TD3 defaults"
 _OURS = "this project's choice, measured (docs/policy.md)"
 
+_FUJIMOTO_TD3: dict[str, Sourced] = {
+    "hidden_sizes": Sourced((256, 256), _FUJIMOTO),
+    "actor_lr": Sourced(3e-4, _FUJIMOTO),
+    "critic_lr": Sourced(3e-4, _FUJIMOTO),
+    "tau": Sourced(0.005, _FUJIMOTO),
+    "gamma": Sourced(0.99, _FUJIMOTO),
+    "batch_size": Sourced(256, _FUJIMOTO),
+    "buffer_size": Sourced(1_000_000, _FUJIMOTO),
+    "exploration_noise": Sourced("gaussian", _FUJIMOTO),
+    "exploration_sigma": Sourced(0.1, _FUJIMOTO),
+    "policy_noise": Sourced(0.2, _FUJIMOTO),
+    "noise_clip": Sourced(0.5, _FUJIMOTO),
+    "start_steps": Sourced(25_000, f"{_FUJIMOTO}: start_timesteps"),
+    "learning_starts": Sourced(25_000, f"{_FUJIMOTO}: trains from start_timesteps on"),
+    "gradient_steps": Sourced(1, _FUJIMOTO),
+    "loss": Sourced("mse", _FUJIMOTO),
+    "terminal_on_timeout": Sourced(False, f"{_FUJIMOTO}: done_bool is 0 at the time limit"),
+}
+
+_VECTOR: dict[str, Sourced] = {
+    **_FUJIMOTO_TD3,
+    "exploration_sigma": Sourced(0.2, f"{_OURS}: twice Fujimoto's, for a sparse reward"),
+    "start_steps": Sourced(20_000, f"{_OURS}: about 1,250 steps of 16 envs"),
+    "learning_starts": Sourced(20_000, "the paper's Algorithm 1: learning after start_steps"),
+    "gradient_steps": Sourced(
+        2, f"{_OURS}: 2 learning steps per step of 16 envs (one per 8 transitions)"
+    ),
+    "terminal_on_timeout": Sourced(True, "the paper's Eq. 1 and 2: a timeout is r_collide"),
+}
+
 PRESETS: dict[str, dict[str, Sourced]] = {
     "terrestrial": {
         "hidden_sizes": Sourced((400, 300), f"{_AUTHORS_T}: 400-300 ReLU, tanh actor"),
@@ -96,62 +126,14 @@ PRESETS: dict[str, dict[str, Sourced]] = {
             True, f"{_AUTHORS_A}; the paper's Eq. 1 gives the 500-step timeout r_collide"
         ),
     },
-    "vector": {
-        "hidden_sizes": Sourced((256, 256), _FUJIMOTO),
-        "actor_lr": Sourced(3e-4, _FUJIMOTO),
-        "critic_lr": Sourced(3e-4, _FUJIMOTO),
-        "tau": Sourced(0.005, _FUJIMOTO),
-        "gamma": Sourced(0.99, _FUJIMOTO),
-        "batch_size": Sourced(256, _FUJIMOTO),
-        "buffer_size": Sourced(1_000_000, _FUJIMOTO),
-        "exploration_noise": Sourced("gaussian", _FUJIMOTO),
-        "exploration_sigma": Sourced(0.2, f"{_OURS}: twice Fujimoto's, for a sparse reward"),
-        "policy_noise": Sourced(0.2, _FUJIMOTO),
-        "noise_clip": Sourced(0.5, _FUJIMOTO),
-        "start_steps": Sourced(20_000, f"{_OURS}: about 1,250 steps of 16 envs"),
-        "learning_starts": Sourced(20_000, "the paper's Algorithm 1: learning after start_steps"),
-        "gradient_steps": Sourced(
-            2, f"{_OURS}: 2 learning steps per step of 16 envs (one per 8 transitions)"
-        ),
-        "loss": Sourced("mse", _FUJIMOTO),
-        "terminal_on_timeout": Sourced(True, "the paper's Eq. 1 and 2: a timeout is r_collide"),
-    },
+    "vector": _VECTOR,
     "aerial-fujimoto": {
-        "hidden_sizes": Sourced((256, 256), _FUJIMOTO),
-        "actor_lr": Sourced(3e-4, _FUJIMOTO),
-        "critic_lr": Sourced(3e-4, _FUJIMOTO),
-        "tau": Sourced(0.005, _FUJIMOTO),
-        "gamma": Sourced(0.99, _FUJIMOTO),
-        "batch_size": Sourced(256, _FUJIMOTO),
-        "buffer_size": Sourced(1_000_000, _FUJIMOTO),
-        "exploration_noise": Sourced("gaussian", _FUJIMOTO),
-        "exploration_sigma": Sourced(0.2, f"{_OURS}: the vector preset's"),
-        "policy_noise": Sourced(0.2, _FUJIMOTO),
-        "noise_clip": Sourced(0.5, _FUJIMOTO),
+        **_VECTOR,
         "learning_starts": Sourced(1024, f"{_AUTHORS_A}: learning after 1024 transitions"),
         "start_steps": Sourced(1024, "the paper's Algorithm 1: one start_steps for both"),
         "gradient_steps": Sourced(1, "the paper's Algorithm 1: one learning step per env step"),
-        "loss": Sourced("mse", _FUJIMOTO),
-        "terminal_on_timeout": Sourced(True, "the paper's Eq. 1: a timeout is r_collide"),
     },
-    "fujimoto": {
-        "hidden_sizes": Sourced((256, 256), _FUJIMOTO),
-        "actor_lr": Sourced(3e-4, _FUJIMOTO),
-        "critic_lr": Sourced(3e-4, _FUJIMOTO),
-        "tau": Sourced(0.005, _FUJIMOTO),
-        "gamma": Sourced(0.99, _FUJIMOTO),
-        "batch_size": Sourced(256, _FUJIMOTO),
-        "buffer_size": Sourced(1_000_000, _FUJIMOTO),
-        "exploration_noise": Sourced("gaussian", _FUJIMOTO),
-        "exploration_sigma": Sourced(0.1, _FUJIMOTO),
-        "policy_noise": Sourced(0.2, _FUJIMOTO),
-        "noise_clip": Sourced(0.5, _FUJIMOTO),
-        "start_steps": Sourced(25_000, f"{_FUJIMOTO}: start_timesteps"),
-        "learning_starts": Sourced(25_000, f"{_FUJIMOTO}: trains from start_timesteps on"),
-        "gradient_steps": Sourced(1, _FUJIMOTO),
-        "loss": Sourced("mse", _FUJIMOTO),
-        "terminal_on_timeout": Sourced(False, f"{_FUJIMOTO}: done_bool is 0 at the time limit"),
-    },
+    "fujimoto": _FUJIMOTO_TD3,
     "sb3": {
         "hidden_sizes": Sourced((400, 300), f"{_SB3}: net_arch [400, 300]"),
         "actor_lr": Sourced(1e-3, f"{_SB3}: learning_rate"),
