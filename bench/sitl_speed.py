@@ -3,16 +3,18 @@
 Prints, for copter and rover with the whole stack (physics, sensors, EKF, control,
 commander, MAVLink services and both of `navstack sitl`'s UDP links) at ``--speedup
 max``, the real-time factor and its ratio to the bare physics model measured alongside;
-then the COMMAND_LONG -> COMMAND_ACK
-round trip to a `navstack sitl` process on loopback, against a bare pymavlink echo
-between two processes (the floor any MAVLink vehicle in Python could reach here).
+then the COMMAND_LONG -> COMMAND_ACK round trip to a `navstack sitl` process on loopback,
+against a bare pymavlink echo between two processes (the floor any MAVLink vehicle in
+Python could reach here). ``--breakdown`` then runs each vehicle once more with its parts
+timed (:data:`PARTS`) and prints what each costs per second of sim time.
 
-    python bench/sitl_speed.py [--seconds S] [--pings N]
+    python bench/sitl_speed.py [--seconds S] [--pings N] [--breakdown]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import socket
 import statistics
@@ -20,17 +22,22 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterator
+from typing import Any
 
 os.environ["MAVLINK20"] = "1"
 
 import numpy as np
 from pymavlink import mavutil
 
+from autopilot.estimation.copter_ekf import CopterEkf
+from autopilot.estimation.rover_ekf import RoverEkf
 from autopilot.hardware import MotorCommands, WheelCommands
 from autopilot.modes import VehicleKind
 from sitl.clock import SimClock
 from sitl.multirotor import Multirotor
 from sitl.rover import Rover
+from sitl.sensors import Gps, Imu
 from sitl.server import SitlServer, UdpEndpoint
 from sitl.vehicle import SimulatedVehicle, VehicleConfig
 from sitl.world import load_world
@@ -56,10 +63,12 @@ def physics_rtf(kind: VehicleKind, sim_seconds: float) -> float:
     return sim_seconds / (time.perf_counter() - start)
 
 
-def stack_rtf(kind: VehicleKind, sim_seconds: float) -> float:
-    """The vehicle armed and holding, served at max speed on the two links of `navstack
-    sitl` (ground station and offboard API), each to a peer socket that listens and never
-    reads (the kernel drops what overflows it, as UDP does for a slow peer)."""
+@contextlib.contextmanager
+def served_vehicle(kind: VehicleKind) -> Iterator[SitlServer]:
+    """The vehicle armed and holding (the copter taking off to 2 m), served at max speed on
+    the two links of `navstack sitl` (ground station and offboard API), each to a peer
+    socket that listens and never reads (the kernel drops what overflows it, as UDP does
+    for a slow peer)."""
     vehicle = SimulatedVehicle(VehicleConfig(kind, load_world(WORLDS[kind]), seed=0))
     peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
     for peer in peers:
@@ -74,13 +83,79 @@ def stack_rtf(kind: VehicleKind, sim_seconds: float) -> float:
         vehicle.commander.arm()
         if kind is VehicleKind.COPTER:
             vehicle.commander.takeoff(2.0)
-        start = time.perf_counter()
-        server.run(sim_seconds)
-        return sim_seconds / (time.perf_counter() - start)
+        yield server
     finally:
         server.close()
         for peer in peers:
             peer.close()
+
+
+def stack_rtf(kind: VehicleKind, sim_seconds: float) -> float:
+    with served_vehicle(kind) as server:
+        start = time.perf_counter()
+        server.run(sim_seconds)
+        return sim_seconds / (time.perf_counter() - start)
+
+
+PARTS: dict[str, list[tuple[type, str]]] = {
+    "control (cascade or guidance, commander)": [(SimulatedVehicle, "_control")],
+    "estimator prediction": [(CopterEkf, "predict"), (RoverEkf, "predict")],
+    "physics step": [(Multirotor, "step"), (Rover, "step")],
+    "truth read": [(Multirotor, "sample"), (Rover, "sample")],
+    "IMU and GPS polls": [(Imu, "poll"), (Gps, "poll")],
+    "slow sensors": [(SimulatedVehicle, "_poll_slow_sensors")],
+    "MAVLink service tick": [(SitlServer, "_tick")],
+}
+"""What a sim second is split into; everything else the vehicle's step does (collision
+test, GPS fusion, the loop) is its rest."""
+
+
+@contextlib.contextmanager
+def timing(parts: dict[str, list[tuple[type, str]]]) -> Iterator[dict[str, float]]:
+    """Wall time spent in each part's methods [s] while the block runs (each wrapped in a
+    timer, which adds its own fraction of a microsecond per call)."""
+    totals = dict.fromkeys(parts, 0.0)
+    originals = [(cls, name, cls.__dict__[name]) for methods in parts.values()
+                 for cls, name in methods]  # fmt: skip
+
+    def timed(method: Callable[..., Any], label: str) -> Callable[..., Any]:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            start = time.perf_counter()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                totals[label] += time.perf_counter() - start
+
+        return wrapper
+
+    for label, methods in parts.items():
+        for cls, name in methods:
+            setattr(cls, name, timed(cls.__dict__[name], label))
+    try:
+        yield totals
+    finally:
+        for cls, name, method in originals:
+            setattr(cls, name, method)
+
+
+def breakdown(kind: VehicleKind, sim_seconds: float) -> None:
+    """Print where a sim second of the full stack goes [ms of one core]."""
+    parts: dict[str, list[tuple[type, str]]] = {
+        **PARTS,
+        "vehicle step": [(SimulatedVehicle, "step")],
+    }
+    with served_vehicle(kind) as server, timing(parts) as totals:
+        start = time.perf_counter()
+        server.run(sim_seconds)
+        wall = time.perf_counter() - start
+    step = totals.pop("vehicle step")
+    nested = sum(t for label, t in totals.items() if label != "MAVLink service tick")
+    totals["rest of the vehicle step"] = step - nested
+    totals["the server's loop"] = wall - step - totals["MAVLink service tick"]
+    print(f"{kind.value}: where a sim second goes at {sim_seconds / wall:.1f}x real time")
+    for label, seconds in totals.items():
+        print(f"  {label:42s} {seconds / sim_seconds * 1e3:6.2f} ms")
+    print(f"  {'total':42s} {wall / sim_seconds * 1e3:6.2f} ms")
 
 
 ECHO = """
@@ -145,6 +220,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="sim time per vehicle")
     parser.add_argument("--pings", type=int, default=200)
+    parser.add_argument(
+        "--breakdown", action="store_true",
+        help="then time each part of the stack in a further run per vehicle",
+    )  # fmt: skip
     args = parser.parse_args()
     for kind in VehicleKind:
         full, bare = stack_rtf(kind, args.seconds), physics_rtf(kind, args.seconds)
@@ -158,6 +237,9 @@ def main() -> None:
     print(f"COMMAND_LONG -> COMMAND_ACK, navstack sitl:  {describe(sitl)}")
     print(f"COMMAND_LONG -> COMMAND_ACK, pymavlink echo: {describe(echo)}")
     print(f"round-trip ratio sitl / echo: {statistics.median(sitl) / statistics.median(echo):.2f}")
+    if args.breakdown:
+        for kind in VehicleKind:
+            breakdown(kind, args.seconds)
 
 
 if __name__ == "__main__":
