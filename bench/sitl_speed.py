@@ -106,8 +106,9 @@ PARTS: dict[str, list[tuple[type, str]]] = {
     "slow sensors": [(SimulatedVehicle, "_poll_slow_sensors")],
     "MAVLink service tick": [(SitlServer, "_tick")],
 }
-"""What a sim second is split into; everything else the vehicle's step does (collision
-test, GPS fusion, the loop) is its rest."""
+"""What a sim second is split into; what else the vehicle's step does (collision test,
+GPS fusion) is its rest, and what the server does outside the step and the tick its
+loop."""
 
 
 @contextlib.contextmanager
