@@ -25,6 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.flight_tasks import (
+    MAX_CRUISE_SPEED_MPS,
+    CruiseSpeed,
     FlightTask,
     GoTo,
     Hold,
@@ -233,6 +235,8 @@ class Commander:
         self.geofence: GeofenceBox | None = None
         self.mission: list[MissionItem] = []
         self._ground = kind is VehicleKind.ROVER
+        self.cruise = CruiseSpeed()
+        """The speed of automatic travel; a rover's guidance reads it too."""
         self.restart()
 
     def restart(self) -> None:
@@ -242,6 +246,7 @@ class Commander:
         self.mode = FlightMode.HOLD
         self.failsafe: Failsafe | None = None
         self.home_ned: Vector3 | None = None
+        self.cruise.override_mps = None
         self._land_detector = LandDetector(self._ground)
         self._task: FlightTask = Hold(self._ground)
         self._executor: MissionExecutor | None = None
@@ -395,7 +400,23 @@ class Commander:
             return CommandResult.refuse("target outside the geofence")
         self.failsafe = None
         self._enter(FlightMode.HOLD)
-        self._task = GoTo(self.navigator, target_ned, yaw=yaw, ground=self._ground)
+        self._task = GoTo(
+            self.navigator, target_ned, yaw=yaw, ground=self._ground, cruise=self.cruise
+        )
+        return CommandResult.ok()
+
+    def change_speed(self, speed_mps: float | None) -> CommandResult:
+        """Travel at ``speed_mps`` in the automatic modes from now on, the leg being flown
+        included; ``None`` returns to the default (MAV_CMD_DO_CHANGE_SPEED).
+
+        As PX4's navigator, the speed holds until a takeoff, landing, return or mission
+        start resets it (a mission then applies its own speed items).
+        """
+        if speed_mps is not None and not 0 < speed_mps <= MAX_CRUISE_SPEED_MPS:
+            return CommandResult.refuse(
+                f"speed {speed_mps} m/s out of range (0, {MAX_CRUISE_SPEED_MPS:g}]"
+            )
+        self.cruise.override_mps = speed_mps
         return CommandResult.ok()
 
     def set_mission(self, items: list[MissionItem]) -> CommandResult:
@@ -444,12 +465,15 @@ class Commander:
             ground=self._ground,
             start=self._mission_current,
             takeoff_first=not self._ground and self.landed,
+            cruise=self.cruise,
         )
 
     def _enter(self, mode: FlightMode, announce: bool = True, blind: bool = False) -> None:
         nav = self._nav
         self.mode = mode
         self._executor = None
+        if mode in (FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RTL):
+            self.cruise.override_mps = None  # as PX4's takeoff, land and return do
         if mode is FlightMode.TAKEOFF:
             assert self.home_ned is not None
             self._task = Takeoff(
@@ -459,7 +483,9 @@ class Commander:
             self._task = Land(self.navigator, without_position=blind)
         elif mode is FlightMode.RTL and nav is not None:
             assert self.home_ned is not None
-            self._task = return_to_launch(self.navigator, nav, self.home_ned, self._ground)
+            self._task = return_to_launch(
+                self.navigator, nav, self.home_ned, self._ground, self.cruise
+            )
         elif mode is FlightMode.MISSION and self.armed:
             self._start_mission()
         else:

@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.params import check_params, param
+from autopilot.params import check_params, param, param_specs
 from autopilot.setpoints import NavState, TrajectorySetpoint, Vec3
 
 Vector3 = NDArray[np.float64]
@@ -65,6 +65,33 @@ class NavigatorParams:
 
     def __post_init__(self) -> None:
         check_params(self)
+
+
+MAX_CRUISE_SPEED_MPS: float = next(
+    float(spec.maximum or math.inf)
+    for spec in param_specs(NavigatorParams)
+    if spec.name == "cruise_speed_mps"
+)
+"""The fastest cruise speed that may be asked for [m/s]: MPC_XY_CRUISE's upper limit."""
+
+
+class CruiseSpeed:
+    """The speed of automatic flight between points, as PX4's navigator keeps it
+    (``Navigator::get_cruising_speed``): the default unless MAV_CMD_DO_CHANGE_SPEED (a
+    command or a mission item) asked for another.
+
+    The default is MPC_XY_CRUISE for a copter; a rover's guidance uses RD_MISS_SPD_DEF.
+    One object is shared by the commander and every task it builds, and :class:`GoTo`
+    reads it at each step, so that a change applies to the leg being flown, as in PX4.
+    """
+
+    def __init__(self) -> None:
+        self.override_mps: float | None = None
+        """The speed asked for [m/s]; ``None`` for the default."""
+
+    def of(self, params: NavigatorParams) -> float:
+        """The copter's cruise speed now [m/s]."""
+        return params.cruise_speed_mps if self.override_mps is None else self.override_mps
 
 
 class FlightTask(Protocol):
@@ -222,10 +249,11 @@ class GoTo:
     """Fly (or drive) to a point in a straight line; altitude NaN keeps the current one.
 
     A copter follows a point that moves from where the task started towards the target
-    at MPC_XY_CRUISE, slowing so as to stop at the target with MPC_ACC_HOR, with that
-    velocity as feed-forward: it flies the line at cruise speed and arrives without
-    overshoot, instead of at whatever speed the position loop's limit allows. A ground
-    vehicle is given the target itself: the rover's guidance sets its own speed.
+    at the cruise speed (``cruise``, read at each step; MPC_XY_CRUISE without it), slowing
+    so as to stop at the target with MPC_ACC_HOR, with that velocity as feed-forward: it
+    flies the line at cruise speed and arrives without overshoot, instead of at whatever
+    speed the position loop's limit allows. A ground vehicle is given the target itself:
+    the rover's guidance sets its own speed.
     """
 
     def __init__(
@@ -235,8 +263,10 @@ class GoTo:
         acceptance_m: float = math.nan,
         yaw: float = math.nan,
         ground: bool = False,
+        cruise: CruiseSpeed | None = None,
     ) -> None:
         self._params = params
+        self._cruise = cruise or CruiseSpeed()
         self._target = np.asarray(target_ned, dtype=np.float64).copy()
         self._acceptance = params.acceptance_radius_m if math.isnan(acceptance_m) else acceptance_m
         self._yaw = yaw
@@ -277,7 +307,7 @@ class GoTo:
         if remaining <= 0.0:
             return TrajectorySetpoint(position_ned=_vec3(self._target), yaw_rad=yaw)
         p = self._params
-        speed = min(p.cruise_speed_mps, math.sqrt(2 * p.acceleration_mps2 * remaining))
+        speed = min(self._cruise.of(p), math.sqrt(2 * p.acceleration_mps2 * remaining))
         self._travelled = min(
             length, self._travelled + speed * (nav.time_us - self._last_us) * 1e-6
         )
@@ -332,7 +362,11 @@ class Sequence:
 
 
 def return_to_launch(
-    params: NavigatorParams, nav: NavState, home_ned: Vector3, ground: bool
+    params: NavigatorParams,
+    nav: NavState,
+    home_ned: Vector3,
+    ground: bool,
+    cruise: CruiseSpeed | None = None,
 ) -> FlightTask:
     """PX4's RTL: climb to the return altitude if lower, fly home, land (or stop)."""
     if ground:
@@ -340,7 +374,7 @@ def return_to_launch(
     return_z = min(nav.position_ned[2], home_ned[2] - params.return_altitude_m)
     here = nav.position_ned
     return Sequence(
-        GoTo(params, _vector(here[0], here[1], return_z)),
-        GoTo(params, _vector(home_ned[0], home_ned[1], return_z)),
+        GoTo(params, _vector(here[0], here[1], return_z), cruise=cruise),
+        GoTo(params, _vector(home_ned[0], home_ned[1], return_z), cruise=cruise),
         Land(params, spot_ne=home_ned[:2].copy()),
     )

@@ -14,6 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.flight_tasks import (
+    MAX_CRUISE_SPEED_MPS,
+    CruiseSpeed,
     FlightTask,
     GoTo,
     Hold,
@@ -37,6 +39,50 @@ class MissionCommand(IntEnum):
     NAV_RETURN_TO_LAUNCH = 20
     NAV_LAND = 21
     NAV_TAKEOFF = 22
+    DO_CHANGE_SPEED = 178
+
+
+SPEED_NO_CHANGE = -1.0
+"""DO_CHANGE_SPEED speed (and throttle) that keeps the current one (MAVLink's value)."""
+SPEED_DEFAULT = -2.0
+"""DO_CHANGE_SPEED speed (and throttle) that returns to the default (MAVLink's value)."""
+
+
+@dataclass(frozen=True)
+class SpeedChange:
+    """What a DO_CHANGE_SPEED asks for, in MAVLink's terms (param1 to param3).
+
+    Attributes:
+        speed_type: 0 airspeed or 1 ground speed (NaN: unset); a copter without an
+            airspeed sensor flies both as ground speed, as PX4 does.
+        speed_mps: the new cruise speed [m/s], or :data:`SPEED_NO_CHANGE` or
+            :data:`SPEED_DEFAULT`.
+        throttle: a fixed-wing setting, kept only to download the item as uploaded:
+            :data:`SPEED_NO_CHANGE`, :data:`SPEED_DEFAULT`, 0 or NaN.
+    """
+
+    speed_type: float = 1.0
+    speed_mps: float = SPEED_NO_CHANGE
+    throttle: float = SPEED_NO_CHANGE
+
+    def problem(self) -> tuple[int, str] | None:
+        """Why navstack cannot make this change: the MAVLink parameter (1 to 3) at fault
+        and the reason; ``None`` if it can."""
+        if not (math.isnan(self.speed_type) or self.speed_type in (0.0, 1.0)):
+            return 1, f"speed type {self.speed_type}: only air (0) or ground (1) speed"
+        speed, top = self.speed_mps, MAX_CRUISE_SPEED_MPS
+        if speed not in (SPEED_NO_CHANGE, SPEED_DEFAULT) and not 0 < speed <= top:
+            return 2, f"speed {speed} m/s: must be in (0, {top:g}], -1 or -2"
+        unchanged = (SPEED_NO_CHANGE, SPEED_DEFAULT, 0.0)
+        if not (math.isnan(self.throttle) or self.throttle in unchanged):
+            return 3, "a throttle setting is for fixed-wing vehicles"
+        return None
+
+    def apply(self, cruise: CruiseSpeed) -> None:
+        if self.speed_mps == SPEED_DEFAULT:
+            cruise.override_mps = None
+        elif self.speed_mps != SPEED_NO_CHANGE:
+            cruise.override_mps = self.speed_mps
 
 
 def _nan3() -> Vector3:
@@ -55,6 +101,7 @@ class MissionItem:
         hold_time_s: WAYPOINT: time to hold once reached; LOITER_TIME: time to loiter [s].
         acceptance_radius_m: horizontal acceptance; NaN for NAV_ACC_RAD [m].
         yaw: heading to hold there [rad]; NaN to face the direction of travel.
+        speed: DO_CHANGE_SPEED: the change (``None`` for every other command).
     """
 
     command: MissionCommand
@@ -62,6 +109,7 @@ class MissionItem:
     hold_time_s: float = 0.0
     acceptance_radius_m: float = math.nan
     yaw: float = math.nan
+    speed: SpeedChange | None = None
 
     def check(self) -> None:
         """Raise ValueError for an item that cannot be flown."""
@@ -73,6 +121,10 @@ class MissionItem:
             raise ValueError(f"{self.command.name}: needs a horizontal position")
         if not (math.isnan(self.acceptance_radius_m) or self.acceptance_radius_m > 0):
             raise ValueError(f"{self.command.name}: acceptance radius must be positive")
+        if (self.speed is not None) != (self.command is MissionCommand.DO_CHANGE_SPEED):
+            raise ValueError(f"{self.command.name}: a speed change belongs to DO_CHANGE_SPEED")
+        if self.speed is not None and (problem := self.speed.problem()) is not None:
+            raise ValueError(f"{self.command.name}: {problem[1]}")
 
 
 class MissionExecutor:
@@ -84,6 +136,11 @@ class MissionExecutor:
     unless that item landed it. ``takeoff_first``: a copter starting on the ground with
     a mission that does not begin with a takeoff climbs to the first item's altitude
     (or MIS_TAKEOFF_ALT) first, as PX4 does.
+
+    Speed: the mission starts at the default cruise speed with the last DO_CHANGE_SPEED
+    before ``start`` applied (PX4 replays the speed items it skipped when a mission is
+    resumed); a DO_CHANGE_SPEED item changes ``cruise`` when it is reached and the mission
+    goes on at once.
     """
 
     def __init__(
@@ -94,6 +151,7 @@ class MissionExecutor:
         ground: bool,
         start: int = 0,
         takeoff_first: bool = False,
+        cruise: CruiseSpeed | None = None,
     ) -> None:
         if not items:
             raise ValueError("the mission is empty")
@@ -108,13 +166,21 @@ class MissionExecutor:
         self._task: FlightTask | None = None
         self._reached: list[int] = []
         self._takeoff_first = takeoff_first
+        self.cruise = cruise or CruiseSpeed()
+        self.cruise.override_mps = None
+        for item in items[:start]:
+            if item.speed is not None:
+                item.speed.apply(self.cruise)
 
     def take_reached(self) -> list[int]:
         reached, self._reached = self._reached, []
         return reached
 
     def _task_for(self, item: MissionItem, nav: NavState) -> FlightTask:
-        p, params, ground = item.position_ned, self.params, self.ground
+        p, params, ground, cruise = item.position_ned, self.params, self.ground, self.cruise
+        if item.speed is not None:  # the last item: the mission ends with it
+            item.speed.apply(cruise)
+            return Wait(0.0, ground=ground)
         if item.command is MissionCommand.NAV_TAKEOFF:
             if ground:
                 return Wait(0.0, ground=True)
@@ -126,20 +192,34 @@ class MissionExecutor:
             spot = None if np.any(np.isnan(p[:2])) else p[:2].copy()
             if spot is None:
                 return Land(params)
-            return Sequence(GoTo(params, np.array([*spot, math.nan])), Land(params, spot))
+            goto = GoTo(params, np.array([*spot, math.nan]), cruise=cruise)
+            return Sequence(goto, Land(params, spot))
         if item.command is MissionCommand.NAV_RETURN_TO_LAUNCH:
-            return return_to_launch(params, nav, self.home_ned, ground)
-        goto = GoTo(params, p, item.acceptance_radius_m, item.yaw, ground=ground)
+            return return_to_launch(params, nav, self.home_ned, ground, cruise)
+        goto = GoTo(params, p, item.acceptance_radius_m, item.yaw, ground=ground, cruise=cruise)
         return Sequence(goto, Wait(item.hold_time_s, ground=ground))
+
+    def _pass_speed_items(self) -> None:
+        """Apply the speed items from the current one on and move past them, each reported
+        reached at once (they take no time), up to the next item that flies."""
+        while (speed := self.items[self.current].speed) is not None:
+            if self.current + 1 == len(self.items):
+                return  # the last item: its task applies it and ends the mission
+            speed.apply(self.cruise)
+            self._reached.append(self.current)
+            self.current += 1
 
     def update(self, nav: NavState) -> TrajectorySetpoint:
         if self.finished:
             assert self._task is not None
             return self._task.update(nav)
         if self._task is None:
+            self._pass_speed_items()
             item = self.items[self.current]
             self._task = self._task_for(item, nav)
-            if self._takeoff_first and item.command is not MissionCommand.NAV_TAKEOFF:
+            # A speed item is current here only as the last item: nowhere to fly to.
+            no_takeoff = (MissionCommand.NAV_TAKEOFF, MissionCommand.DO_CHANGE_SPEED)
+            if self._takeoff_first and item.command not in no_takeoff:
                 z = item.position_ned[2]
                 home_z = float(self.home_ned[2])
                 altitude = self.params.takeoff_altitude_m if math.isnan(z) else home_z - z
@@ -149,6 +229,7 @@ class MissionExecutor:
             self._reached.append(self.current)
             if self.current + 1 < len(self.items):
                 self.current += 1
+                self._pass_speed_items()
                 self._task = self._task_for(self.items[self.current], nav)
                 setpoint = self._task.update(nav)
             else:

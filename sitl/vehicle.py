@@ -50,7 +50,7 @@ from autopilot.hardware import (
     MotorCommands,
     WheelCommands,
 )
-from autopilot.modes import VehicleKind
+from autopilot.modes import FlightMode, VehicleKind
 from autopilot.params import ParameterRegistry
 from autopilot.rotation import euler_from_quat
 from autopilot.sensor_hub import SensorHub
@@ -398,8 +398,12 @@ class SimulatedVehicle:
             control.reset()
             return WheelCommands(0.0, 0.0)
         now = self.ekf.kinematics()
+        commander = self.commander
+        # The cruise speed is the automatic modes'; an offboard position is driven to at
+        # RD_MISS_SPD_DEF.
+        cruise = None if commander.mode is FlightMode.OFFBOARD else commander.cruise.override_mps
         target: RoverSetpoint = rover_guidance(
-            intent.setpoint, now.position_ned, now.yaw, self.rover_guidance
+            intent.setpoint, now.position_ned, now.yaw, self.rover_guidance, cruise
         )
         # A rover's velocity lies along its heading: the projection is its signed speed.
         speed = now.velocity_ned[0] * math.cos(now.yaw) + now.velocity_ned[1] * math.sin(now.yaw)

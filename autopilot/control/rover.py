@@ -236,6 +236,7 @@ def rover_guidance(
     position_ned: Sequence[float],
     yaw_rad: float,
     params: RoverGuidanceParams,
+    cruise_speed_mps: float | None = None,
 ) -> RoverSetpoint:
     """The speed and heading (or turn rate) that follow a trajectory setpoint.
 
@@ -243,6 +244,8 @@ def rover_guidance(
     this speed": a body-frame velocity gives its forward part directly; an NED velocity
     or a position to reach gives a heading to turn to, and the rover drives only when
     that heading is within RD_TRANS_DRV_TRN (slowing with the cosine of the error).
+    A position is approached at ``cruise_speed_mps`` (a DO_CHANGE_SPEED, as PX4's rover
+    takes the position setpoint's cruising speed), or RD_MISS_SPD_DEF when ``None``.
     Altitude components are ignored.
     """
     if setpoint.frame == "body" and setpoint.velocity is not None:
@@ -257,7 +260,8 @@ def rover_guidance(
         east = setpoint.position_ned[1] - position_ned[1]
         distance = math.hypot(north, east)
         if distance > params.arrival_radius_m:
-            speed = min(params.cruise_speed_mps, params.position_p * distance)
+            cruise = params.cruise_speed_mps if cruise_speed_mps is None else cruise_speed_mps
+            speed = min(cruise, params.position_p * distance)
     elif setpoint.velocity is not None and not math.isnan(setpoint.velocity[0]):
         north, east = setpoint.velocity[0], setpoint.velocity[1]
         speed = math.hypot(north, east)

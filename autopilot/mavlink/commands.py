@@ -34,6 +34,12 @@ Dispatch, after PX4's commander and navigator:
 - MAV_CMD_DO_REPOSITION: COMMAND_INT (latitude/longitude 1e7, altitude in the frame) or
   COMMAND_LONG (degrees, altitude AMSL); param4 yaw in radians as PX4 reads it (MAVSDK
   sends radians); needs MAV_DO_REPOSITION_FLAGS_CHANGE_MODE unless already in HOLD.
+- MAV_CMD_DO_CHANGE_SPEED: param1 air (0) or ground (1) speed, both flown as ground
+  speed (climb and descent speeds are DENIED); param2 the cruise speed of the automatic
+  modes from now on, the leg being flown included, in (0, 20] m/s, −1 keeps it and −2
+  returns to MPC_XY_CRUISE (a rover's RD_MISS_SPD_DEF); param3 (throttle, fixed wing)
+  −1, −2, 0 or NaN. A takeoff, landing, return or mission start resets the speed, as PX4's
+  navigator does.
 - MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL: see
   :mod:`autopilot.mavlink.streams`; MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES sends
   AUTOPILOT_VERSION (param1 must be 1).
@@ -57,6 +63,7 @@ from autopilot.geodesy import GeoReference
 from autopilot.mavlink import Address, Message, Severity, Verdict, home_z, mavlink, statustext
 from autopilot.mavlink.missions import INT32_MAX, MissionProtocol
 from autopilot.mavlink.streams import StreamScheduler
+from autopilot.mission import SPEED_DEFAULT, SPEED_NO_CHANGE, SpeedChange
 from autopilot.modes import FlightMode
 
 NAVSTACK_CMD_EPISODE_RESET = mavlink.MAV_CMD_USER_1
@@ -358,6 +365,16 @@ class CommandProtocol:
         target = self.geo.to_ned(lat, lon, alt)
         return _verdict(self.commander.reposition(np.asarray(target), yaw))
 
+    def _change_speed(self, cmd: Command, extra: list[Message]) -> Verdict:
+        _require_unset(cmd, 4, 5, 6, 7)
+        speed = SpeedChange(cmd.p(1), cmd.p(2), cmd.p(3))
+        if (problem := speed.problem()) is not None:
+            raise _deny(problem[1], problem[0])
+        if speed.speed_mps == SPEED_NO_CHANGE:
+            return Verdict(mavlink.MAV_RESULT_ACCEPTED)
+        new = None if speed.speed_mps == SPEED_DEFAULT else speed.speed_mps
+        return _verdict(self.commander.change_speed(new))
+
     def _request_message(self, cmd: Command, extra: list[Message]) -> Verdict:
         _require_unset(cmd, 2, 3, 4, 5, 6, 7)
         return self.streams.request(cmd.p(1))
@@ -400,6 +417,7 @@ class CommandProtocol:
         mavlink.MAV_CMD_MISSION_START: _mission_start,
         mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: _set_mission_current,
         mavlink.MAV_CMD_DO_REPOSITION: _reposition,
+        mavlink.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
         mavlink.MAV_CMD_REQUEST_MESSAGE: _request_message,
         mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: _set_message_interval,
         mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _request_capabilities,

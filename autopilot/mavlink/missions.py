@@ -35,10 +35,13 @@ After PX4's ``MavlinkMissionManager``:
 
 Items: MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT) (latitude/longitude 1e7, altitude above
 home), MAV_FRAME_GLOBAL(_INT) (altitude AMSL) and MAV_FRAME_LOCAL_NED (x, y in 1e-4 m,
-z down) for the position commands, MAV_FRAME_MISSION for RETURN_TO_LAUNCH; any other frame
-is MAV_MISSION_UNSUPPORTED_FRAME, any command navstack does not fly
-MAV_MISSION_UNSUPPORTED. Parameters follow PX4's reading (WAYPOINT: hold time, acceptance
-radius, yaw in param4; LOITER_TIME: time, yaw in param4; LAND and TAKEOFF: yaw in param4).
+z down) for the position commands, MAV_FRAME_MISSION for RETURN_TO_LAUNCH, either for
+DO_CHANGE_SPEED (x, y and z unused, downloaded as 0; its parameters read as the command's,
+:mod:`autopilot.mavlink.commands`, and the speed applies when the item is reached, the
+mission going straight on); any other frame is MAV_MISSION_UNSUPPORTED_FRAME, any command
+navstack does not fly MAV_MISSION_UNSUPPORTED. Parameters follow PX4's reading (WAYPOINT:
+hold time, acceptance radius, yaw in param4; LOITER_TIME: time, yaw in param4; LAND and
+TAKEOFF: yaw in param4).
 Values navstack cannot honour are refused with MAV_MISSION_INVALID_PARAMn; parameters
 that only fixed-wing vehicles use (pass radius, loiter radius, takeoff pitch, …) are
 ignored as PX4 ignores them on a multicopter or rover, and download as 0. A TAKEOFF or LAND
@@ -59,7 +62,7 @@ import numpy as np
 from autopilot.commander import Commander
 from autopilot.geodesy import GeoReference
 from autopilot.mavlink import Address, Message, Severity, home_z, mavlink, statustext
-from autopilot.mission import MissionCommand, MissionItem
+from autopilot.mission import MissionCommand, MissionItem, SpeedChange
 from autopilot.modes import FlightMode
 
 MAX_ITEMS = 500
@@ -192,6 +195,8 @@ def item_from_wire(wire: WireItem, geo: GeoReference, home: float) -> MissionIte
                 mavlink.MAV_MISSION_UNSUPPORTED_FRAME, "RETURN_TO_LAUNCH needs MAV_FRAME_MISSION"
             )
         return MissionItem(command)
+    if command is MissionCommand.DO_CHANGE_SPEED:
+        return _speed_item(wire)
     if wire.frame not in _POSITION_FRAMES:
         raise ItemError(
             mavlink.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {wire.frame} is not supported"
@@ -226,6 +231,30 @@ def item_from_wire(wire: WireItem, geo: GeoReference, home: float) -> MissionIte
     return item
 
 
+_INVALID_PARAM = (
+    mavlink.MAV_MISSION_INVALID_PARAM1,
+    mavlink.MAV_MISSION_INVALID_PARAM2,
+    mavlink.MAV_MISSION_INVALID_PARAM3,
+    mavlink.MAV_MISSION_INVALID_PARAM4,
+)
+
+
+def _speed_item(wire: WireItem) -> MissionItem:
+    if wire.frame not in (mavlink.MAV_FRAME_MISSION, *_POSITION_FRAMES):
+        raise ItemError(
+            mavlink.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {wire.frame} is not supported"
+        )
+    if not _unset(wire.param4):
+        raise ItemError(
+            mavlink.MAV_MISSION_INVALID_PARAM4, "a relative speed change is not supported"
+        )
+    speed = SpeedChange(wire.param1, wire.param2, wire.param3)
+    if (problem := speed.problem()) is not None:
+        index, reason = problem
+        raise ItemError(_INVALID_PARAM[index - 1], reason)
+    return MissionItem(MissionCommand.DO_CHANGE_SPEED, speed=speed)
+
+
 def item_to_wire(
     item: MissionItem, frame: int, geo: GeoReference, home: float, current: bool
 ) -> WireItem:
@@ -233,6 +262,11 @@ def item_to_wire(
     flag = int(current)
     if item.command is MissionCommand.NAV_RETURN_TO_LAUNCH:
         return WireItem(mavlink.MAV_FRAME_MISSION, item.command, flag, 1, 0, 0, 0, 0, 0, 0, 0)
+    if item.speed is not None:
+        s = item.speed
+        return WireItem(
+            frame, item.command, flag, 1, s.speed_type, s.speed_mps, s.throttle, 0, 0, 0, 0
+        )
     yaw = math.degrees(item.yaw)
     params = (0.0, 0.0, 0.0, yaw)
     if item.command is MissionCommand.NAV_WAYPOINT:

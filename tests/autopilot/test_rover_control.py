@@ -191,6 +191,17 @@ def test_guidance_drives_to_a_position_and_stops() -> None:
     assert rover.speed_mps == pytest.approx(0.0, abs=1e-3)
 
 
+def test_guidance_approaches_a_position_at_the_cruise_speed_asked_for() -> None:
+    ahead = TrajectorySetpoint(position_ned=(3.0, 0.0, math.nan), velocity=(0, 0, 0.0))
+    params = RoverGuidanceParams()
+    default = rover_guidance(ahead, (0.0, 0.0, 0.0), 0.0, params)
+    assert default.speed_mps == pytest.approx(params.cruise_speed_mps)  # RD_MISS_SPD_DEF
+    slow = rover_guidance(ahead, (0.0, 0.0, 0.0), 0.0, params, cruise_speed_mps=0.1)
+    assert slow.speed_mps == pytest.approx(0.1)
+    near = rover_guidance(ahead, (2.92, 0.0, 0.0), 0.0, params, cruise_speed_mps=0.1)
+    assert near.speed_mps == pytest.approx(params.position_p * 0.08)  # slowing to stop
+
+
 def test_guidance_turns_on_the_spot_before_driving_away_from_its_heading() -> None:
     behind = TrajectorySetpoint(position_ned=(-3.0, 0.0, math.nan), velocity=(0, 0, 0.0))
     command = rover_guidance(behind, (0.0, 0.0, 0.0), 0.0, RoverGuidanceParams())

@@ -264,14 +264,18 @@ def test_mission_flies_to_the_last_waypoint(tmp_path: Path) -> None:
     from autopilot.geodesy import GeoReference
 
     geo, altitude = GeoReference(), 2.5
+    # MAVSDK uploads a speed as a DO_CHANGE_SPEED item before the first waypoint that has
+    # it and before each where it changes, and downloads it back onto the waypoints.
+    speeds = [0.8, 0.8, 0.5]
     items = []
-    for north, east in waypoints():
+    for (north, east), speed in zip(waypoints(), speeds, strict=True):
         lat, lon, _ = geo.to_geodetic(np.array([north, east, 0.0]))
         items.append(
             MissionItem(
                 latitude_deg=lat,
                 longitude_deg=lon,
                 relative_altitude_m=altitude,
+                speed_m_s=speed,
                 is_fly_through=False,
                 acceptance_radius_m=0.3,
             )
@@ -304,6 +308,7 @@ def test_mission_flies_to_the_last_waypoint(tmp_path: Path) -> None:
         assert back.latitude_deg == pytest.approx(sent.latitude_deg, abs=1e-7)
         assert back.longitude_deg == pytest.approx(sent.longitude_deg, abs=1e-7)
         assert back.relative_altitude_m == pytest.approx(altitude, abs=1e-3)
+        assert back.speed_m_s == pytest.approx(sent.speed_m_s)
     assert r["progress"] == (len(items), len(items))
     # navstack holds where the vehicle is once the last item's hold time (MAVSDK sends
     # 0.5 s) is over, i.e. past the waypoint if it overshot, not at the waypoint as PX4

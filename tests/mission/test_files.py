@@ -14,7 +14,7 @@ import pytest
 from autopilot.geodesy import GeoReference
 from autopilot.mavlink import mavlink
 from autopilot.mavlink.missions import MissionProtocol, item_from_wire
-from autopilot.mission import MissionCommand
+from autopilot.mission import MissionCommand, SpeedChange
 from mission.files import (
     Mission,
     MissionFileError,
@@ -621,16 +621,28 @@ def test_wire_items() -> None:
     np.testing.assert_allclose(item_from_wire(wires[3], GEO, 0.0).position_ned, [0.3, -0.3333, -4])
 
 
-def test_mission_items_refuse_what_navstack_cannot_fly() -> None:
+def test_a_qgc_flight_speed_item_is_flown_and_is_no_goal() -> None:
     plan = json.loads(QGC_PLAN)
     speed = {"autoContinue": True, "command": 178, "doJumpId": 6, "frame": 2,
              "params": [1, 3, -1, 0, 0, 0, 0], "type": "SimpleItem"}  # fmt: skip
-    plan["mission"]["items"].insert(2, speed)
+    plan["mission"]["items"].insert(1, speed)  # where QGC's mission settings put it
     mission = parse_plan(json.dumps(plan), "speed.plan")
+    items = mission.to_mission_items(GEO)
+    assert [i.command for i in items] == [22, 178, 16, 16, 19, 20]
+    assert items[1].speed == SpeedChange(1.0, 3.0, -1.0)
+    assert len(mission.to_goals(GEO)) == 3
+
+
+def test_mission_items_refuse_what_navstack_cannot_fly() -> None:
+    plan = json.loads(QGC_PLAN)
+    servo = {"autoContinue": True, "command": 183, "doJumpId": 6, "frame": 2,
+             "params": [1, 1500, 0, 0, 0, 0, 0], "type": "SimpleItem"}  # fmt: skip
+    plan["mission"]["items"].insert(2, servo)
+    mission = parse_plan(json.dumps(plan), "servo.plan")
     assert error(mission.to_mission_items, GEO) == (
-        "speed.plan: waypoints[2]: command 178 is not supported"
+        "servo.plan: waypoints[2]: command 183 is not supported"
     )
-    assert error(mission.to_goals, GEO).startswith("speed.plan: waypoints[2]: ")
+    assert error(mission.to_goals, GEO).startswith("servo.plan: waypoints[2]: ")
     paused = Mission((wp(47.3977, 8.5455, 5.0, autocontinue=False),), source="p.plan")
     assert "autocontinue 0 is not supported" in error(paused.to_mission_items, GEO)
 

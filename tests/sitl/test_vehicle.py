@@ -267,6 +267,34 @@ def test_a_mission_is_flown_from_takeoff_to_touchdown() -> None:
     assert not vehicle.collided
 
 
+def test_a_speed_change_sets_the_pace_of_the_leg_being_flown() -> None:
+    vehicle = hovering(seed=9)
+    commander = vehicle.commander
+    assert commander.change_speed(0.5).accepted
+    assert commander.reposition(np.array([1.0, 0.0, -2.0])).accepted  # 4 m north
+    vehicle.run(3.0)
+    ground_speed = float(np.hypot(*vehicle.truth.velocity_ned[:2]))
+    assert ground_speed == pytest.approx(0.5, abs=0.05)
+    assert commander.change_speed(None).accepted  # MPC_XY_CRUISE, 1 m/s, for the rest
+    vehicle.run(1.0)
+    assert float(np.hypot(*vehicle.truth.velocity_ned[:2])) > 0.8
+
+
+def test_a_rover_drives_at_the_speed_asked_for() -> None:
+    rover = SimulatedVehicle(
+        VehicleConfig(
+            VehicleKind.ROVER, load_world("terrestrial-train"), seed=7, start_ned=(-2.0, -2.0),
+            lidar_engine="numpy",
+        )
+    )  # fmt: skip
+    rover.run(3.0)
+    assert rover.commander.arm().accepted
+    assert rover.commander.change_speed(0.1).accepted  # RD_MISS_SPD_DEF is 0.25 m/s
+    assert rover.commander.reposition(np.array([-1.0, -2.0, 0.0])).accepted
+    rover.run(3.0)
+    assert rover.physics.speed_mps == pytest.approx(0.1, abs=0.01)  # type: ignore[union-attr]
+
+
 def test_rover_offboard_drive_and_loss_stops_it() -> None:
     world = load_world("terrestrial-train")
     rover = SimulatedVehicle(

@@ -306,6 +306,57 @@ def test_repositions_navstack_cannot_do_are_denied(
     assert (answer.result, answer.result_param2) == (DENIED, param)
 
 
+def carrot_north(vehicle: Vehicle, time_ms: int) -> float:
+    setpoint = vehicle.commander.update(nav(time_ms, (0.0, 0.0, -2.0))).setpoint
+    assert setpoint is not None and setpoint.position_ned is not None
+    return setpoint.position_ned[0]
+
+
+def test_change_speed_applies_to_the_leg_being_flown(flying: Vehicle) -> None:
+    commander, change = flying.commander, mavlink.MAV_CMD_DO_CHANGE_SPEED
+    assert commander.reposition(np.array([20.0, 0.0, -2.0])).accepted
+    carrot_north(flying, 2000)
+    # MPC_XY_CRUISE (1 m/s) for a second, then 0.5 m/s for two, then the default again.
+    assert carrot_north(flying, 3000) == pytest.approx(1.0)
+    assert result(flying.long(change, 1, 0.5, -1, 0)) == ACCEPTED
+    assert commander.cruise.override_mps == pytest.approx(0.5)
+    assert carrot_north(flying, 5000) == pytest.approx(2.0)
+    assert result(flying.long(change, 0, -1, NAN)) == ACCEPTED  # -1: no change
+    assert commander.cruise.override_mps == pytest.approx(0.5)
+    assert result(flying.long(change, 1, -2, -2)) == ACCEPTED  # -2: the default
+    assert commander.cruise.override_mps is None
+    assert carrot_north(flying, 6000) == pytest.approx(3.0)
+
+
+def test_takeoff_land_and_return_reset_the_speed(flying: Vehicle) -> None:
+    commander, change = flying.commander, mavlink.MAV_CMD_DO_CHANGE_SPEED
+    assert result(flying.long(change, 1, 0.4)) == ACCEPTED
+    commander.set_mode(FlightMode.POSCTL)
+    assert commander.cruise.override_mps == pytest.approx(0.4)  # held across other modes
+    assert result(flying.long(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == ACCEPTED
+    assert commander.cruise.override_mps is None
+
+
+@pytest.mark.parametrize(
+    ("params", "param"),
+    [
+        ((2, 1.0, -1, 0), 1),  # a climb speed
+        ((1, 0.0, -1, 0), 2),
+        ((1, -3.0, -1, 0), 2),
+        ((1, NAN, -1, 0), 2),
+        ((1, 25.0, -1, 0), 2),  # above MPC_XY_CRUISE's limit
+        ((1, 1.0, 50, 0), 3),  # a throttle
+        ((1, 1.0, -1, 1), 4),  # a relative change
+    ],
+)
+def test_speed_changes_navstack_cannot_make_are_denied(
+    flying: Vehicle, params: tuple[float, ...], param: int
+) -> None:
+    answer = ack(flying.long(mavlink.MAV_CMD_DO_CHANGE_SPEED, *params))
+    assert (answer.result, answer.result_param2) == (DENIED, param)
+    assert flying.commander.cruise.override_mps is None
+
+
 def test_request_message_and_autopilot_capabilities(vehicle: Vehicle) -> None:
     version_id = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
     assert result(vehicle.long(mavlink.MAV_CMD_REQUEST_MESSAGE, version_id, 0)) == ACCEPTED

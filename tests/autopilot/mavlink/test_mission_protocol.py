@@ -41,6 +41,12 @@ def waypoint(north: float, east: float, up: float, **changes: object) -> WireIte
     return replace(item, **changes)  # type: ignore[arg-type]
 
 
+def speed_item(speed: float, frame: int = mavlink.MAV_FRAME_MISSION, **changes: object) -> WireItem:
+    """DO_CHANGE_SPEED as QGroundControl's mission settings write it (ground speed)."""
+    item = WireItem(frame, MissionCommand.DO_CHANGE_SPEED, 0, 1, 1.0, speed, -1.0, 0, 0, 0, 0)
+    return replace(item, **changes)  # type: ignore[arg-type]
+
+
 MIXED_MISSION = [
     WireItem(REL, MissionCommand.NAV_TAKEOFF, 1, 1, 0.0, 0.0, 0.0, NAN, 0, 0, 5.0),
     waypoint(10.0, 5.0, 5.0),
@@ -152,6 +158,42 @@ def test_upload_then_download_is_the_same_mission(ground: Ground, commander: Com
         assert same_wire(sent, got), (sent, got)
 
 
+def test_speed_items_download_as_uploaded_and_apply_when_reached(
+    ground: Ground, commander: Commander
+) -> None:
+    items = [
+        speed_item(0.5, current=1),  # the download flags the current item
+        waypoint(2.0, 0.0, 2.0, param1=0.0),
+        speed_item(-2.0, REL, param1=0.0, param3=NAN),
+        waypoint(4.0, 0.0, 2.0, param1=0.0),
+        speed_item(1.5, mavlink.MAV_FRAME_LOCAL_NED, param3=0.0),
+    ]
+    assert ack_type(ground.upload(items)) == mavlink.MAV_MISSION_ACCEPTED
+    for sent, got in zip(items, ground.download(), strict=True):
+        assert same_wire(sent, got), (sent, got)
+    airborne(commander)
+    assert commander.set_mode(FlightMode.MISSION).accepted
+    commander.update(nav(1100, (0.0, 0.0, -2.0)))
+    # Item 0 was passed at once: the first leg is flown at 0.5 m/s.
+    assert commander.mission_current == 1 and commander.cruise.override_mps == 0.5
+    assert commander.take_reached() == [0]
+    commander.update(nav(1200, (2.0, 0.0, -2.0)))  # item 1 reached: 2 passed, 3 current
+    assert commander.take_reached() == [1, 2] and commander.mission_current == 3
+    assert commander.cruise.override_mps is None
+    commander.update(nav(1300, (4.0, 0.0, -2.0)))
+    assert commander.take_reached() == [3] and commander.mission_current == 4
+    commander.update(nav(1400, (4.0, 0.0, -2.0)))  # the last item, then the mission ends
+    assert commander.take_reached() == [4] and commander.mission_finished
+    assert commander.cruise.override_mps == 1.5
+    # A restart at item 3 replays the last speed item before it.
+    assert commander.set_mode(FlightMode.HOLD).accepted
+    assert commander.set_mission_current(3).accepted
+    assert commander.set_mode(FlightMode.MISSION).accepted
+    assert commander.cruise.override_mps is None
+    assert commander.set_mission_current(1).accepted  # restarts from 1: item 0 replayed
+    assert commander.cruise.override_mps == 0.5
+
+
 def test_no_item_needs_to_be_current_and_a_flagged_one_is_where_to_start(
     ground: Ground, commander: Commander
 ) -> None:
@@ -179,9 +221,15 @@ def test_an_invalid_item_keeps_the_stored_mission(ground: Ground, commander: Com
     ("item", "code"),
     [
         (
-            waypoint(1, 1, 2, command=mavlink.MAV_CMD_DO_CHANGE_SPEED),
+            waypoint(1, 1, 2, command=mavlink.MAV_CMD_NAV_LOITER_UNLIM),
             mavlink.MAV_MISSION_UNSUPPORTED,
         ),
+        (speed_item(1.0, mavlink.MAV_FRAME_BODY_FRD), mavlink.MAV_MISSION_UNSUPPORTED_FRAME),
+        (speed_item(1.0, param1=2.0), mavlink.MAV_MISSION_INVALID_PARAM1),  # a climb speed
+        (speed_item(0.0), mavlink.MAV_MISSION_INVALID_PARAM2),
+        (speed_item(21.0), mavlink.MAV_MISSION_INVALID_PARAM2),
+        (speed_item(1.0, param3=60.0), mavlink.MAV_MISSION_INVALID_PARAM3),
+        (speed_item(1.0, param4=1.0), mavlink.MAV_MISSION_INVALID_PARAM4),
         (
             waypoint(1, 1, 2, frame=mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT),
             mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
