@@ -220,6 +220,12 @@ class LandDetector:
         return self.landed
 
 
+def _speed_refusal(speed_mps: float | None) -> CommandResult | None:
+    if speed_mps is None or 0 < speed_mps <= MAX_CRUISE_SPEED_MPS:
+        return None
+    return CommandResult.refuse(f"speed {speed_mps} m/s out of range (0, {MAX_CRUISE_SPEED_MPS:g}]")
+
+
 class Commander:
     """Arming, modes, failsafes and the automatic modes of one vehicle."""
 
@@ -247,6 +253,7 @@ class Commander:
         self.failsafe: Failsafe | None = None
         self.home_ned: Vector3 | None = None
         self.cruise.override_mps = None
+        self._travel = self.cruise
         self._land_detector = LandDetector(self._ground)
         self._task: FlightTask = Hold(self._ground)
         self._executor: MissionExecutor | None = None
@@ -278,6 +285,12 @@ class Commander:
         if self.mode is FlightMode.LAND:
             return LandedState.LANDING
         return LandedState.IN_AIR
+
+    @property
+    def travel_speed_mps(self) -> float | None:
+        """The speed automatic travel asks for now [m/s]: a DO_CHANGE_SPEED's or a
+        reposition's; ``None`` for the default (a rover's guidance reads it)."""
+        return self._travel.override_mps
 
     @property
     def mission_current(self) -> int:
@@ -390,19 +403,31 @@ class Commander:
             self._task = Takeoff(self.navigator, float(self.home_ned[2]), altitude_m)
         return result
 
-    def reposition(self, target_ned: Vector3, yaw: float = math.nan) -> CommandResult:
-        """Go to a point and hold there (MAV_CMD_DO_REPOSITION)."""
+    def reposition(
+        self, target_ned: Vector3, yaw: float = math.nan, speed_mps: float | None = None
+    ) -> CommandResult:
+        """Go to a point and hold there (MAV_CMD_DO_REPOSITION).
+
+        As in PX4, the go-to travels at ``speed_mps`` if given; otherwise at the cruise
+        speed when the vehicle already holds, and at the default one when it comes from
+        another mode.
+        """
         if not self.armed:
             return CommandResult.refuse("not armed")
         if np.any(np.isinf(target_ned)) or np.any(np.isnan(target_ned[:2])):
             return CommandResult.refuse("invalid target")
         if self.geofence is not None and not self.geofence.contains(target_ned):
             return CommandResult.refuse("target outside the geofence")
+        if (refusal := _speed_refusal(speed_mps)) is not None:
+            return refusal
+        travel = self.cruise if self.mode is FlightMode.HOLD else CruiseSpeed()
+        if speed_mps is not None:
+            travel = CruiseSpeed()
+            travel.override_mps = speed_mps
         self.failsafe = None
         self._enter(FlightMode.HOLD)
-        self._task = GoTo(
-            self.navigator, target_ned, yaw=yaw, ground=self._ground, cruise=self.cruise
-        )
+        self._travel = travel
+        self._task = GoTo(self.navigator, target_ned, yaw=yaw, ground=self._ground, cruise=travel)
         return CommandResult.ok()
 
     def change_speed(self, speed_mps: float | None) -> CommandResult:
@@ -412,10 +437,8 @@ class Commander:
         As PX4's navigator, the speed holds until a takeoff, landing, return or mission
         start resets it (a mission then applies its own speed items).
         """
-        if speed_mps is not None and not 0 < speed_mps <= MAX_CRUISE_SPEED_MPS:
-            return CommandResult.refuse(
-                f"speed {speed_mps} m/s out of range (0, {MAX_CRUISE_SPEED_MPS:g}]"
-            )
+        if (refusal := _speed_refusal(speed_mps)) is not None:
+            return refusal
         self.cruise.override_mps = speed_mps
         return CommandResult.ok()
 
@@ -472,6 +495,7 @@ class Commander:
         nav = self._nav
         self.mode = mode
         self._executor = None
+        self._travel = self.cruise
         if mode in (FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RTL):
             self.cruise.override_mps = None  # as PX4's takeoff, land and return do
         if mode is FlightMode.TAKEOFF:

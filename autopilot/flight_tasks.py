@@ -81,8 +81,9 @@ class CruiseSpeed:
     command or a mission item) asked for another.
 
     The default is MPC_XY_CRUISE for a copter; a rover's guidance uses RD_MISS_SPD_DEF.
-    One object is shared by the commander and every task it builds, and :class:`GoTo`
-    reads it at each step, so that a change applies to the leg being flown, as in PX4.
+    The commander's is shared with the missions and returns it flies, and :class:`GoTo`
+    reads it at each step, so that a change applies to the leg being flown, as PX4's
+    missions do; a reposition may travel at a speed of its own.
     """
 
     def __init__(self) -> None:

@@ -399,11 +399,11 @@ class SimulatedVehicle:
             return WheelCommands(0.0, 0.0)
         now = self.ekf.kinematics()
         commander = self.commander
-        # The cruise speed is the automatic modes'; an offboard position is driven to at
+        # The travel speed is the automatic modes'; an offboard position is driven to at
         # RD_MISS_SPD_DEF.
-        cruise = None if commander.mode is FlightMode.OFFBOARD else commander.cruise.override_mps
+        speed = None if commander.mode is FlightMode.OFFBOARD else commander.travel_speed_mps
         target: RoverSetpoint = rover_guidance(
-            intent.setpoint, now.position_ned, now.yaw, self.rover_guidance, cruise
+            intent.setpoint, now.position_ned, now.yaw, self.rover_guidance, speed
         )
         # A rover's velocity lies along its heading: the projection is its signed speed.
         speed = now.velocity_ned[0] * math.cos(now.yaw) + now.velocity_ned[1] * math.sin(now.yaw)

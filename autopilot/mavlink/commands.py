@@ -32,11 +32,14 @@ Dispatch, after PX4's commander and navigator:
 - MAV_CMD_DO_SET_MISSION_CURRENT: param1 the item (−1 keeps it), MAV_RESULT_FAILED when
   out of range (as MAVLink specifies); MISSION_CURRENT follows the ACK.
 - MAV_CMD_DO_REPOSITION: COMMAND_INT (latitude/longitude 1e7, altitude in the frame) or
-  COMMAND_LONG (degrees, altitude AMSL); param4 yaw in radians as PX4 reads it (MAVSDK
-  sends radians); needs MAV_DO_REPOSITION_FLAGS_CHANGE_MODE unless already in HOLD.
+  COMMAND_LONG (degrees, altitude AMSL); param1 the ground speed of this go-to (−1 or NaN:
+  the cruise speed if already in HOLD, else the default, as PX4); param4 yaw in radians
+  as PX4 reads it (MAVSDK sends radians); needs MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+  unless already in HOLD.
 - MAV_CMD_DO_CHANGE_SPEED: param1 air (0) or ground (1) speed, both flown as ground
   speed (climb and descent speeds are DENIED); param2 the cruise speed of the automatic
-  modes from now on, the leg being flown included, in (0, 20] m/s, −1 keeps it and −2
+  modes from now on, the leg being flown included (not a reposition at a speed of its
+  own or, as in PX4, begun from another mode), in (0, 20] m/s, −1 keeps it and −2
   returns to MPC_XY_CRUISE (a rover's RD_MISS_SPD_DEF); param3 (throttle, fixed wing)
   −1, −2, 0 or NaN. A takeoff, landing, return or mission start resets the speed, as PX4's
   navigator does.
@@ -59,6 +62,7 @@ from typing import ClassVar
 import numpy as np
 
 from autopilot.commander import Commander, CommandResult
+from autopilot.flight_tasks import MAX_CRUISE_SPEED_MPS
 from autopilot.geodesy import GeoReference
 from autopilot.mavlink import Address, Message, Severity, Verdict, home_z, mavlink, statustext
 from autopilot.mavlink.missions import INT32_MAX, MissionProtocol
@@ -345,8 +349,8 @@ class CommandProtocol:
 
     def _reposition(self, cmd: Command, extra: list[Message]) -> Verdict:
         speed, flags, yaw = cmd.p(1), cmd.p(2), cmd.p(4)
-        if not (math.isnan(speed) or speed < 0):
-            raise _deny("a reposition speed is not supported (use -1 or NaN)", 1)
+        if speed == 0 or speed > MAX_CRUISE_SPEED_MPS:
+            raise _deny(f"ground speed {speed}: up to {MAX_CRUISE_SPEED_MPS:g} m/s, -1 or NaN", 1)
         if not (math.isnan(flags) or _is_index(flags)):
             raise _deny(f"param2 = {flags} is not a bitmask", 2)
         bits = 0 if math.isnan(flags) else int(flags)
@@ -363,7 +367,8 @@ class CommandProtocol:
         if math.isnan(lat) or math.isnan(lon):
             raise _deny("a reposition needs latitude and longitude", 5)
         target = self.geo.to_ned(lat, lon, alt)
-        return _verdict(self.commander.reposition(np.asarray(target), yaw))
+        ground_speed = speed if speed > 0 else None  # NaN or negative: the default
+        return _verdict(self.commander.reposition(np.asarray(target), yaw, ground_speed))
 
     def _change_speed(self, cmd: Command, extra: list[Message]) -> Verdict:
         _require_unset(cmd, 4, 5, 6, 7)

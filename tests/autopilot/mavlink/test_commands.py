@@ -295,7 +295,8 @@ def test_reposition_as_command_int_and_long(flying: Vehicle) -> None:
         (mavlink.MAV_FRAME_LOCAL_NED, (-1, 1, 0, NAN), (1, 1), 0),
         (mavlink.MAV_FRAME_GLOBAL_INT, (-1, 1, 0, NAN), (2**31 - 1, 2**31 - 1), 5),
         (mavlink.MAV_FRAME_GLOBAL_INT, (-1, 1, 0, NAN), (0x7FF80000, 0x7FF80000), 5),
-        (mavlink.MAV_FRAME_GLOBAL_INT, (3.0, 1, 0, NAN), (474_000_000, 85_000_000), 1),
+        (mavlink.MAV_FRAME_GLOBAL_INT, (25.0, 1, 0, NAN), (474_000_000, 85_000_000), 1),
+        (mavlink.MAV_FRAME_GLOBAL_INT, (0.0, 1, 0, NAN), (474_000_000, 85_000_000), 1),
         (mavlink.MAV_FRAME_GLOBAL_INT, (-1, 3, 0, NAN), (474_000_000, 85_000_000), 2),
     ],
 )
@@ -326,6 +327,29 @@ def test_change_speed_applies_to_the_leg_being_flown(flying: Vehicle) -> None:
     assert result(flying.long(change, 1, -2, -2)) == ACCEPTED  # -2: the default
     assert commander.cruise.override_mps is None
     assert carrot_north(flying, 6000) == pytest.approx(3.0)
+
+
+def test_a_reposition_flies_at_its_own_speed_or_as_px4_picks_one(flying: Vehicle) -> None:
+    commander, change = flying.commander, mavlink.MAV_CMD_DO_REPOSITION
+    lat, lon, _ = GEO.to_geodetic(np.array([20.0, 0.0, 0.0]))
+    there = (round(lat * 1e7), round(lon * 1e7))
+    relative, change_mode = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 1
+    assert result(flying.long(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, 0.5)) == ACCEPTED
+    commander.set_mode(FlightMode.POSCTL)
+    # From another mode without a speed: the default, MPC_XY_CRUISE (1 m/s).
+    assert result(flying.int_(change, relative, (-1, change_mode, 0, NAN), *there, 2.0)) == 0
+    carrot_north(flying, 2000)
+    assert carrot_north(flying, 3000) == pytest.approx(1.0)
+    # Already holding: the cruise speed DO_CHANGE_SPEED set.
+    assert result(flying.int_(change, relative, (NAN, 0, 0, NAN), *there, 2.0)) == 0
+    carrot_north(flying, 4000)
+    assert carrot_north(flying, 6000) == pytest.approx(1.0, abs=0.01)
+    # Its own speed, which the next DO_CHANGE_SPEED does not change.
+    assert result(flying.int_(change, relative, (0.25, 0, 0, NAN), *there, 2.0)) == 0
+    assert commander.travel_speed_mps == 0.25
+    carrot_north(flying, 7000)
+    assert result(flying.long(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, 2.0)) == ACCEPTED
+    assert carrot_north(flying, 11_000) == pytest.approx(1.0, abs=0.01)
 
 
 def test_takeoff_land_and_return_reset_the_speed(flying: Vehicle) -> None:
