@@ -211,6 +211,36 @@ def test_copter_offboard_velocity_moves_north_by_v_times_t(tmp_path: Path) -> No
     assert abs(r["landed"][2]) < 0.6  # on the ground (estimated: the start was at 0)
 
 
+def test_goto_location_flies_at_the_current_speed_set(tmp_path: Path) -> None:
+    """MAVSDK's set_current_speed (DO_CHANGE_SPEED) then goto_location (DO_REPOSITION)."""
+    from autopilot.geodesy import GeoReference
+
+    geo, speed, seconds = GeoReference(), 0.5, 3.0
+
+    async def scenario(drone: Drone) -> dict[str, Any]:
+        hover = await take_off(drone)
+        await drone.action.set_current_speed(speed)
+        lat, lon, _ = geo.to_geodetic(np.array([hover[0] + 3.0, hover[1], 0.0]))
+        start = await drone.position()
+        await drone.action.goto_location(lat, lon, geo.alt_m - hover[2], 0.0)
+        await drone.sim_sleep(seconds)
+        moved = await drone.position() - start
+        end = await drone.settled(6.0)
+        landed = await land(drone)
+        return {"hover": hover, "moved": moved, "end": end, "landed": landed}
+
+    with running_sitl(tmp_path, speedup=SPEEDUP, extra=("--start=-3,0",)) as sitl:
+        r = fly(sitl, scenario)
+    print(
+        f"\nMAVSDK goto at {speed} m/s: {r['moved'][0]:.2f} m north in {seconds} s sim "
+        f"(at MPC_XY_CRUISE, 1 m/s: {seconds:.1f} m), ended at {np.round(r['end'], 2)}"
+    )
+    # The go-to accelerates at MPC_ACC_HOR's pace to 0.5 m/s: a little under v * t.
+    assert speed * seconds - 0.5 < r["moved"][0] < speed * seconds + 0.2
+    assert np.linalg.norm(r["end"][:2] - r["hover"][:2] - np.array([3.0, 0.0])) < 0.5
+    assert abs(r["landed"][2]) < 0.6
+
+
 def test_rover_offboard_body_velocity_and_yaw_rate_drives_an_arc(tmp_path: Path) -> None:
     forward, yaw_rate_deg, seconds = 0.3, -15.0, 4.0  # 0.3 m/s: RD_MAX_SPEED
 
