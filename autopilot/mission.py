@@ -35,6 +35,7 @@ class MissionCommand(IntEnum):
     """The MAV_CMD numbers of the items navstack flies."""
 
     NAV_WAYPOINT = 16
+    NAV_LOITER_UNLIM = 17
     NAV_LOITER_TIME = 19
     NAV_RETURN_TO_LAUNCH = 20
     NAV_LAND = 21
@@ -85,6 +86,14 @@ class SpeedChange:
             cruise.override_mps = self.speed_mps
 
 
+POSITION_COMMANDS = (
+    MissionCommand.NAV_WAYPOINT,
+    MissionCommand.NAV_LOITER_UNLIM,
+    MissionCommand.NAV_LOITER_TIME,
+)
+"""The items that go to a horizontal position of their own (the policy's goals)."""
+
+
 def _nan3() -> Vector3:
     return np.full(3, np.nan)
 
@@ -116,8 +125,7 @@ class MissionItem:
         p = self.position_ned
         if np.any(np.isinf(p)) or not math.isfinite(self.hold_time_s) or self.hold_time_s < 0:
             raise ValueError(f"{self.command.name}: non-finite position or bad hold time")
-        needs_position = (MissionCommand.NAV_WAYPOINT, MissionCommand.NAV_LOITER_TIME)
-        if self.command in needs_position and np.any(np.isnan(p[:2])):
+        if self.command in POSITION_COMMANDS and np.any(np.isnan(p[:2])):
             raise ValueError(f"{self.command.name}: needs a horizontal position")
         if not (math.isnan(self.acceptance_radius_m) or self.acceptance_radius_m > 0):
             raise ValueError(f"{self.command.name}: acceptance radius must be positive")
@@ -136,6 +144,9 @@ class MissionExecutor:
     unless that item landed it. ``takeoff_first``: a copter starting on the ground with
     a mission that does not begin with a takeoff climbs to the first item's altitude
     (or MIS_TAKEOFF_ALT) first, as PX4 does.
+
+    An unlimited loiter holds at its point for good: it is never reached, and the items
+    after it are flown only once the current item is moved on (as in PX4).
 
     Speed: the mission starts at the default cruise speed with the last DO_CHANGE_SPEED
     before ``start`` applied (PX4 replays the speed items it skipped when a mission is
@@ -197,6 +208,8 @@ class MissionExecutor:
         if item.command is MissionCommand.NAV_RETURN_TO_LAUNCH:
             return return_to_launch(params, nav, self.home_ned, ground, cruise)
         goto = GoTo(params, p, item.acceptance_radius_m, item.yaw, ground=ground, cruise=cruise)
+        if item.command is MissionCommand.NAV_LOITER_UNLIM:
+            return Sequence(goto, Hold(ground))  # never done, as in PX4: nothing follows
         return Sequence(goto, Wait(item.hold_time_s, ground=ground))
 
     def _pass_speed_items(self) -> None:

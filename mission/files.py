@@ -69,7 +69,7 @@ from numpy.typing import NDArray
 from autopilot.geodesy import GeoReference
 from autopilot.mavlink import mavlink
 from autopilot.mavlink.missions import INT32_MAX, ItemError, WireItem, item_from_wire
-from autopilot.mission import MissionCommand, MissionItem
+from autopilot.mission import POSITION_COMMANDS, MissionCommand, MissionItem
 
 Vehicle = Literal["copter", "rover"]
 VEHICLES: tuple[Vehicle, ...] = ("copter", "rover")
@@ -291,16 +291,16 @@ class Mission:
         return items
 
     def to_goals(self, geo: GeoReference, home_z: float = 0.0) -> list[NDArray[np.float64]]:
-        """The local-NED positions [m] of the NAV_WAYPOINT and NAV_LOITER_TIME items.
+        """The local-NED positions [m] of the waypoint and loiter items.
 
         These are the goals for the policy to fly one after another. TAKEOFF, LAND and
-        RETURN_TO_LAUNCH items are left out (they are the autopilot's to fly); a NaN z
+        RETURN_TO_LAUNCH items are left out (they are the autopilot's to fly), and so are
+        DO_CHANGE_SPEED items (the policy sets its own pace); a NaN z
         keeps the current height (a rover's goals). Arguments and errors as
         :meth:`to_mission_items`, which checks every item.
         """
-        goals = (MissionCommand.NAV_WAYPOINT, MissionCommand.NAV_LOITER_TIME)
         items = self.to_mission_items(geo, home_z)
-        return [item.position_ned.copy() for item in items if item.command in goals]
+        return [item.position_ned.copy() for item in items if item.command in POSITION_COMMANDS]
 
     def to_local_ned(self, geo: GeoReference, home_z: float = 0.0) -> Mission:
         """This mission with its global-frame waypoints in MAV_FRAME_LOCAL_NED.

@@ -40,8 +40,8 @@ DO_CHANGE_SPEED (x, y and z unused, downloaded as 0; its parameters read as the 
 :mod:`autopilot.mavlink.commands`, and the speed applies when the item is reached, the
 mission going straight on); any other frame is MAV_MISSION_UNSUPPORTED_FRAME, any command
 navstack does not fly MAV_MISSION_UNSUPPORTED. Parameters follow PX4's reading (WAYPOINT:
-hold time, acceptance radius, yaw in param4; LOITER_TIME: time, yaw in param4; LAND and
-TAKEOFF: yaw in param4).
+hold time, acceptance radius, yaw in param4; LOITER_TIME: time, yaw in param4;
+LOITER_UNLIM, LAND and TAKEOFF: yaw in param4).
 Values navstack cannot honour are refused with MAV_MISSION_INVALID_PARAMn; parameters
 that only fixed-wing vehicles use (pass radius, loiter radius, takeoff pitch, …) are
 ignored as PX4 ignores them on a multicopter or rover, and download as 0. A TAKEOFF or LAND
@@ -62,7 +62,7 @@ import numpy as np
 from autopilot.commander import Commander
 from autopilot.geodesy import GeoReference
 from autopilot.mavlink import Address, Message, Severity, home_z, mavlink, statustext
-from autopilot.mission import MissionCommand, MissionItem, SpeedChange
+from autopilot.mission import POSITION_COMMANDS, MissionCommand, MissionItem, SpeedChange
 from autopilot.modes import FlightMode
 
 MAX_ITEMS = 500
@@ -218,8 +218,7 @@ def item_from_wire(wire: WireItem, geo: GeoReference, home: float) -> MissionIte
     elif command is MissionCommand.NAV_LAND and not _unset(wire.param2):
         raise ItemError(mavlink.MAV_MISSION_INVALID_PARAM2, "precision landing is not supported")
     position = _position(wire, geo, home)
-    needs_position = (MissionCommand.NAV_WAYPOINT, MissionCommand.NAV_LOITER_TIME)
-    if command in needs_position and np.any(np.isnan(position[:2])):
+    if command in POSITION_COMMANDS and np.any(np.isnan(position[:2])):
         raise ItemError(
             mavlink.MAV_MISSION_INVALID_PARAM5_X, f"{command.name} needs latitude and longitude"
         )

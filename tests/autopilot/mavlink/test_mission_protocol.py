@@ -158,6 +158,15 @@ def test_upload_then_download_is_the_same_mission(ground: Ground, commander: Com
         assert same_wire(sent, got), (sent, got)
 
 
+def fly_as_uploaded(ground: Ground, commander: Commander, items: list[WireItem]) -> None:
+    """Upload ``items``, check they download as sent, and start the mission in the air."""
+    assert ack_type(ground.upload(items)) == mavlink.MAV_MISSION_ACCEPTED
+    for sent, got in zip(items, ground.download(), strict=True):
+        assert same_wire(sent, got), (sent, got)
+    airborne(commander)
+    assert commander.set_mode(FlightMode.MISSION).accepted
+
+
 def test_speed_items_download_as_uploaded_and_apply_when_reached(
     ground: Ground, commander: Commander
 ) -> None:
@@ -168,11 +177,7 @@ def test_speed_items_download_as_uploaded_and_apply_when_reached(
         waypoint(4.0, 0.0, 2.0, param1=0.0),
         speed_item(1.5, mavlink.MAV_FRAME_LOCAL_NED, param3=0.0),
     ]
-    assert ack_type(ground.upload(items)) == mavlink.MAV_MISSION_ACCEPTED
-    for sent, got in zip(items, ground.download(), strict=True):
-        assert same_wire(sent, got), (sent, got)
-    airborne(commander)
-    assert commander.set_mode(FlightMode.MISSION).accepted
+    fly_as_uploaded(ground, commander, items)
     commander.update(nav(1100, (0.0, 0.0, -2.0)))
     # Item 0 was passed at once: the first leg is flown at 0.5 m/s.
     assert commander.mission_current == 1 and commander.cruise.override_mps == 0.5
@@ -192,6 +197,24 @@ def test_speed_items_download_as_uploaded_and_apply_when_reached(
     assert commander.cruise.override_mps is None
     assert commander.set_mission_current(1).accepted  # restarts from 1: item 0 replayed
     assert commander.cruise.override_mps == 0.5
+
+
+def test_an_unlimited_loiter_holds_there_and_is_never_reached(
+    ground: Ground, commander: Commander
+) -> None:
+    loiter = waypoint(3.0, 0.0, 2.0, command=MissionCommand.NAV_LOITER_UNLIM, param1=0.0,
+                      param2=0.0, param4=45.0)  # fmt: skip
+    items = [waypoint(1.0, 0.0, 2.0, param1=0.0, current=1), loiter, waypoint(5.0, 0.0, 2.0)]
+    fly_as_uploaded(ground, commander, items)
+    commander.update(nav(1100, (1.0, 0.0, -2.0)))
+    assert commander.take_reached() == [0] and commander.mission_current == 1
+    for t_ms in range(1200, 61_200, 1000):  # at the loiter point for a minute
+        setpoint = commander.update(nav(t_ms, (3.0, 0.0, -2.0))).setpoint
+    assert commander.take_reached() == [] and commander.mission_current == 1
+    assert setpoint is not None and setpoint.position_ned is not None
+    np.testing.assert_allclose(setpoint.position_ned, [3.0, 0.0, -2.0], atol=1e-6)
+    assert setpoint.yaw_rad == pytest.approx(0.0)  # the heading it arrived with
+    assert not commander.mission_finished
 
 
 def test_no_item_needs_to_be_current_and_a_flagged_one_is_where_to_start(
@@ -221,7 +244,7 @@ def test_an_invalid_item_keeps_the_stored_mission(ground: Ground, commander: Com
     ("item", "code"),
     [
         (
-            waypoint(1, 1, 2, command=mavlink.MAV_CMD_NAV_LOITER_UNLIM),
+            waypoint(1, 1, 2, command=mavlink.MAV_CMD_NAV_LOITER_TURNS),
             mavlink.MAV_MISSION_UNSUPPORTED,
         ),
         (speed_item(1.0, mavlink.MAV_FRAME_BODY_FRD), mavlink.MAV_MISSION_UNSUPPORTED_FRAME),
