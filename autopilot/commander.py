@@ -242,7 +242,7 @@ class Commander:
         self.mission: list[MissionItem] = []
         self._ground = kind is VehicleKind.ROVER
         self.cruise = CruiseSpeed()
-        """The speed of automatic travel; a rover's guidance reads it too."""
+        """The cruise speed of automatic travel, which DO_CHANGE_SPEED sets."""
         self.restart()
 
     def restart(self) -> None:
@@ -420,10 +420,10 @@ class Commander:
             return CommandResult.refuse("target outside the geofence")
         if (refusal := _speed_refusal(speed_mps)) is not None:
             return refusal
-        travel = self.cruise if self.mode is FlightMode.HOLD else CruiseSpeed()
         if speed_mps is not None:
-            travel = CruiseSpeed()
-            travel.override_mps = speed_mps
+            travel = CruiseSpeed(speed_mps)
+        else:
+            travel = self.cruise if self.mode is FlightMode.HOLD else CruiseSpeed()
         self.failsafe = None
         self._enter(FlightMode.HOLD)
         self._travel = travel

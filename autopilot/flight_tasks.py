@@ -86,8 +86,8 @@ class CruiseSpeed:
     missions do; a reposition may travel at a speed of its own.
     """
 
-    def __init__(self) -> None:
-        self.override_mps: float | None = None
+    def __init__(self, override_mps: float | None = None) -> None:
+        self.override_mps = override_mps
         """The speed asked for [m/s]; ``None`` for the default."""
 
     def of(self, params: NavigatorParams) -> float:

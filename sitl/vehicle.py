@@ -401,9 +401,9 @@ class SimulatedVehicle:
         commander = self.commander
         # The travel speed is the automatic modes'; an offboard position is driven to at
         # RD_MISS_SPD_DEF.
-        speed = None if commander.mode is FlightMode.OFFBOARD else commander.travel_speed_mps
+        travel = None if commander.mode is FlightMode.OFFBOARD else commander.travel_speed_mps
         target: RoverSetpoint = rover_guidance(
-            intent.setpoint, now.position_ned, now.yaw, self.rover_guidance, speed
+            intent.setpoint, now.position_ned, now.yaw, self.rover_guidance, travel
         )
         # A rover's velocity lies along its heading: the projection is its signed speed.
         speed = now.velocity_ned[0] * math.cos(now.yaw) + now.velocity_ned[1] * math.sin(now.yaw)
