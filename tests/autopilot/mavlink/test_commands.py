@@ -352,12 +352,15 @@ def test_a_reposition_flies_at_its_own_speed_or_as_px4_picks_one(flying: Vehicle
     assert carrot_north(flying, 11_000) == pytest.approx(1.0, abs=0.01)
 
 
-def test_takeoff_land_and_return_reset_the_speed(flying: Vehicle) -> None:
+def test_land_and_return_reset_the_speed(flying: Vehicle) -> None:
     commander, change = flying.commander, mavlink.MAV_CMD_DO_CHANGE_SPEED
     assert result(flying.long(change, 1, 0.4)) == ACCEPTED
     commander.set_mode(FlightMode.POSCTL)
     assert commander.cruise.override_mps == pytest.approx(0.4)  # held across other modes
     assert result(flying.long(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)) == ACCEPTED
+    assert commander.cruise.override_mps is None
+    assert result(flying.long(change, 1, 0.4)) == ACCEPTED
+    assert result(flying.long(mavlink.MAV_CMD_NAV_LAND)) == ACCEPTED
     assert commander.cruise.override_mps is None
 
 
