@@ -24,6 +24,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import page
 from gymnasium.vector import AutoresetMode
 
 from policy.envs import AerialNavEnv, TerrestrialNavEnv
@@ -97,10 +98,16 @@ def full_rates(seconds: float) -> list[Row]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--seconds", type=float, default=1.0, help="time per measurement")
+    page.add_arguments(parser)
     args = parser.parse_args()
+    with page.section("env_speed", "Environment steps per second", args):
+        print_rates(args.seconds)
+
+
+def print_rates(seconds: float) -> None:
     rows: list[Row] = []
-    rows += fast_rates(args.seconds)
-    rows += full_rates(max(args.seconds, 5.0))
+    rows += fast_rates(seconds)
+    rows += full_rates(max(seconds, 5.0))
     print(f"{'':26s} {'env-steps/s':>12s}   {'peer':13s} {'env-steps/s':>12s}  ratio")
     for row in rows:
         peer = ""

@@ -13,6 +13,7 @@ import argparse
 import time
 
 import numpy as np
+import page
 
 from autopilot.hardware import MotorCommands, WheelCommands
 from autopilot.rotation import dcm_from_quat, quat_from_euler
@@ -72,9 +73,15 @@ def ray_rates(n_vehicles: int) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated time per vehicle")
+    page.add_arguments(parser)
     args = parser.parse_args()
-    print(f"copter FDM (JSBSim, 500 Hz):  {copter_rtf(args.seconds):8.0f}x real time")
-    print(f"rover (500 Hz):               {rover_rtf(args.seconds):8.0f}x real time")
+    with page.section("sim_speed", "Simulator throughput", args):
+        print_rates(args.seconds)
+
+
+def print_rates(seconds: float) -> None:
+    print(f"copter FDM (JSBSim, 500 Hz):  {copter_rtf(seconds):8.0f}x real time")
+    print(f"rover (500 Hz):               {rover_rtf(seconds):8.0f}x real time")
     for n in (1, 256):
         ours, bullet = ray_rates(n)
         print(

@@ -31,13 +31,13 @@ from __future__ import annotations
 import argparse
 import functools
 import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
+import page
 import stable_baselines3
 import torch
 from stable_baselines3 import TD3 as SB3TD3
@@ -48,17 +48,6 @@ from policy.td3 import TD3, TD3Batch, TD3Config
 
 ENV_ID = "navstack/AerialNav-v0"
 DELAYS = (2, 4, 8)
-
-
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def our_config(
@@ -133,7 +122,13 @@ def main() -> None:
     parser.add_argument("--chunk", type=int, default=20, help="learning steps per call")
     parser.add_argument("--warmup", type=int, default=2000, help="random steps stored first")
     parser.add_argument("--no-env", action="store_true", help="skip the variants with env steps")
+    page.add_arguments(parser)
     args = parser.parse_args()
+    with page.section("td3_speed", "TD3 learning speed against Stable-Baselines3", args):
+        race_all(args)
+
+
+def race_all(args: argparse.Namespace) -> None:
 
     # Our learner in each matmul precision, alone and as K agents in one batched update.
     solo: dict[str, tuple[TD3, gym.Env[Any, Any]]] = {}
@@ -175,7 +170,7 @@ def main() -> None:
         f"1 env step per learning step"
     )
     print(
-        f"{cpu_name()}, {os.cpu_count()} logical CPUs; torch {torch.__version__}, "
+        f"{page.cpu_name()}, {os.cpu_count()} logical CPUs; torch {torch.__version__}, "
         f"stable-baselines3 {stable_baselines3.__version__}; {args.rounds} alternating rounds, "
         f"{args.seconds:.0f} s per contestant and variant; medians (and the rounds' range "
         "of the ratio)"
