@@ -87,7 +87,7 @@ def section(name: str, title: str, args: argparse.Namespace) -> Iterator[None]:
     page to the printed text, headed by ``title``, the run's facts and ``args.note``."""
     write_docs, note = args.write_docs, args.note
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    where = machine()
+    where, revision = machine(), commit()
     printed = io.StringIO()
     with contextlib.redirect_stdout(_Tee(sys.stdout, printed)):
         yield
@@ -97,7 +97,7 @@ def section(name: str, title: str, args: argparse.Namespace) -> Iterator[None]:
         [
             f"## {title}",
             "",
-            f"Command: `{command_line()}`; commit `{commit()}`; {started}; {where}.",
+            f"Command: `{command_line()}`; commit `{revision}`; {started}; {where}.",
             *(["", note] if note else []),
             "",
             "```",
