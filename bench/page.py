@@ -58,9 +58,28 @@ def commit() -> str:
     return head + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
 
 
+VECTOR_UNITS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
+"""CPU flags that decide the matmul kernels' speed (bf16 runs emulated without the last two)."""
+
+
+def vector_units() -> str:
+    """Which of :data:`VECTOR_UNITS` the CPU has ("none" if none, "?" off Linux)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next(
+                (line.split(":", 1)[1].split() for line in f if line.startswith("flags")), []
+            )
+    except OSError:
+        return "?"
+    return ", ".join(unit for unit in VECTOR_UNITS if unit in flags) or "none"
+
+
 def machine() -> str:
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
-    return f"{cpu_name()}, {os.cpu_count()} logical CPUs, load average {load} at the start"
+    return (
+        f"{cpu_name()} ({vector_units()}), {os.cpu_count()} logical CPUs, "
+        f"load average {load} at the start"
+    )
 
 
 def replace_section(page: str, name: str, body: str) -> str:
