@@ -47,7 +47,7 @@ def cpu_name() -> str:
 
 
 def commit() -> str:
-    """The checked-out commit, ``-dirty`` if tracked files differ from it."""
+    """The checked-out commit, ``-dirty`` if tracked files outside ``docs/`` differ from it."""
 
     def git(*args: str) -> str:
         return subprocess.run(
@@ -55,7 +55,9 @@ def commit() -> str:
         ).stdout.strip()
 
     head = git("rev-parse", "--short", "HEAD") or "unknown"
-    return head + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
+    # Documentation does not change a timing: edits under docs/ leave the commit clean.
+    changed = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!docs")
+    return head + ("-dirty" if changed else "")
 
 
 VECTOR_UNITS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
