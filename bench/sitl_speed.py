@@ -30,8 +30,7 @@ import autopilot.mavlink  # noqa: F401  (first: it selects MAVLink 2 before pyma
 import numpy as np
 from pymavlink import mavutil
 
-from autopilot.estimation.copter_ekf import CopterEkf
-from autopilot.estimation.rover_ekf import RoverEkf
+from autopilot.estimation.core import DelayedHorizonFilter
 from autopilot.firmware import Firmware
 from autopilot.hardware import MotorCommands, WheelCommands
 from autopilot.modes import VehicleKind
@@ -101,7 +100,7 @@ def stack_rtf(kind: VehicleKind, sim_seconds: float) -> float:
 
 PARTS: dict[str, list[tuple[type, str]]] = {
     "control (cascade or guidance, commander)": [(Firmware, "control")],
-    "estimator prediction": [(CopterEkf, "predict"), (RoverEkf, "predict")],
+    "estimator prediction": [(DelayedHorizonFilter, "predict")],
     "physics step": [(Multirotor, "step"), (Rover, "step")],
     "truth read": [(Multirotor, "sample"), (Rover, "sample")],
     "IMU and GPS polls": [(Imu, "poll"), (Gps, "poll")],
