@@ -20,6 +20,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.compiled import kernel
+
 Quaternion = NDArray[np.float64]
 Matrix3 = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
@@ -143,6 +145,7 @@ def quat_multiply(a: NDArray[np.float64], b: NDArray[np.float64]) -> Quaternion:
     )
 
 
+@kernel
 def quat_product(a: Sequence[float], b: Sequence[float]) -> Quat:
     """``a ⊗ b`` for one pair, in plain floats: what the 250 Hz loops call, where numpy's
     per-call overhead on 4-vectors would cost more than the arithmetic."""
@@ -156,6 +159,7 @@ def quat_product(a: Sequence[float], b: Sequence[float]) -> Quat:
     )
 
 
+@kernel
 def quat_conjugate(q: Sequence[float]) -> Quat:
     """``q⁻¹`` of a unit quaternion, in plain floats."""
     return (q[0], -q[1], -q[2], -q[3])

@@ -29,7 +29,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
+from autopilot.compiled import kernel
 from autopilot.hardware import MotorCommands
 from autopilot.params import check_params, param
 
@@ -73,11 +75,17 @@ class MixerParams:
         check_params(self)
 
 
-def _desaturation_gain(u: list[float], direction: tuple[float, ...], upper: float) -> float:
+Motors = tuple[float, float, float, float]
+Saturation = tuple[bool, bool, bool]
+
+
+@kernel
+def _desaturation_gain(u: NDArray[np.float64], direction: Motors, upper: float) -> float:
     """The step along ``direction`` that removes most of the saturation of ``u``."""
     k_min = 0.0
     k_max = 0.0
-    for value, d in zip(u, direction, strict=True):
+    for i in range(4):
+        value, d = u[i], direction[i]
         if -_WEAK_EFFECTIVENESS < d < _WEAK_EFFECTIVENESS:
             continue
         if value < 0.0:
@@ -91,25 +99,96 @@ def _desaturation_gain(u: list[float], direction: tuple[float, ...], upper: floa
     return k_min + k_max
 
 
-def _desaturate(
-    u: list[float], direction: tuple[float, ...], upper: float = 1.0, lower_only: bool = False
-) -> None:
+@kernel
+def _desaturate(u: NDArray[np.float64], direction: Motors, upper: float, lower_only: bool) -> None:
     """Move ``u`` along ``direction`` to unsaturate it, in place (PX4 desaturateActuators).
 
     The second, halved step splits the remaining saturation between the upper and lower
     bounds instead of leaving it all on one side. ``lower_only`` allows only negative
     steps, which for the thrust direction means thrust is never raised.
     """
-    if min(u) >= 0.0 and max(u) <= upper:
+    if min(u[0], u[1], u[2], u[3]) >= 0.0 and max(u[0], u[1], u[2], u[3]) <= upper:
         return  # both gains below would be zero
     gain = _desaturation_gain(u, direction, upper)
     if lower_only and gain > 0.0:
         return
-    for i, d in enumerate(direction):
-        u[i] += gain * d
+    for i in range(4):
+        u[i] += gain * direction[i]
     gain = 0.5 * _desaturation_gain(u, direction, upper)
-    for i, d in enumerate(direction):
-        u[i] += gain * d
+    for i in range(4):
+        u[i] += gain * direction[i]
+
+
+@kernel
+def allocate(
+    roll: float, pitch: float, yaw: float, thrust: float
+) -> tuple[Motors, Saturation, Saturation]:
+    """:meth:`QuadXMixer.allocate`, compiled: the normalised thrusts, and the saturation
+    per axis in the positive and the negative direction."""
+    u = np.empty(4)
+    for i in range(4):
+        u[i] = thrust + ROLL_MIX[i] * roll + PITCH_MIX[i] * pitch
+    with_yaw = (
+        u[0] + YAW_MIX[0] * yaw,
+        u[1] + YAW_MIX[1] * yaw,
+        u[2] + YAW_MIX[2] * yaw,
+        u[3] + YAW_MIX[3] * yaw,
+    )
+    if (
+        min(u[0], u[1], u[2], u[3]) >= 0.0
+        and min(with_yaw) >= 0.0
+        and max(u[0], u[1], u[2], u[3]) <= 1.0
+        and max(with_yaw) <= 1.0
+    ):
+        # Nothing saturates, so every desaturation step below would be zero.
+        return with_yaw, (False, False, False), (False, False, False)
+    _desaturate(u, _THRUST_MIX, 1.0, True)
+    _desaturate(u, ROLL_MIX, 1.0, False)
+    _desaturate(u, PITCH_MIX, 1.0, False)
+    for i in range(4):
+        u[i] += YAW_MIX[i] * yaw
+    _desaturate(u, YAW_MIX, 1.0 + YAW_HEADROOM, False)
+    _desaturate(u, _THRUST_MIX, 1.0, True)
+    for i in range(4):
+        u[i] = min(max(u[i], 0.0), 1.0)
+    # The columns are orthogonal, so each axis's allocated torque is a projection.
+    roll_sum = pitch_sum = yaw_sum = 0.0
+    for i in range(4):
+        roll_sum += ROLL_MIX[i] * u[i]
+        pitch_sum += PITCH_MIX[i] * u[i]
+        yaw_sum += YAW_MIX[i] * u[i]
+    roll_left = roll - roll_sum * 0.5
+    pitch_left = pitch - pitch_sum * 0.5
+    yaw_left = yaw - yaw_sum * 0.25
+    eps = _UNALLOCATED_EPS
+    return (
+        (u[0], u[1], u[2], u[3]),
+        (roll_left > eps, pitch_left > eps, yaw_left > eps),
+        (roll_left < -eps, pitch_left < -eps, yaw_left < -eps),
+    )
+
+
+@kernel
+def thrust_to_command(thrust: float, thrust_model_factor: float) -> float:
+    """:meth:`QuadXMixer.thrust_to_command` for the factor f of the thrust curve."""
+    if thrust <= 0.0:
+        return 0.0
+    if thrust_model_factor == 0.0:
+        return min(thrust, 1.0)
+    b = (1.0 - thrust_model_factor) / (2.0 * thrust_model_factor)
+    return min(-b + math.sqrt(b * b + thrust * (1.0 / thrust_model_factor)), 1.0)
+
+
+@kernel
+def mix(
+    roll: float, pitch: float, yaw: float, thrust: float, thrust_model_factor: float
+) -> tuple[NDArray[np.float64], Saturation, Saturation]:
+    """:meth:`QuadXMixer.mix`, compiled: the motor commands and the saturation."""
+    u, positive, negative = allocate(roll, pitch, yaw, thrust)
+    commands = np.empty(4)
+    for i in range(4):
+        commands[i] = thrust_to_command(u[i], thrust_model_factor)
+    return commands, positive, negative
 
 
 class QuadXMixer:
@@ -134,11 +213,7 @@ class QuadXMixer:
     @params.setter
     def params(self, params: MixerParams) -> None:
         self._params = params
-        f = params.thrust_model_factor
-        self._linear = f == 0.0
-        if not self._linear:
-            self._b_over_2a = (1.0 - f) / (2.0 * f)
-            self._inv_a = 1.0 / f
+        self._factor = float(params.thrust_model_factor)
 
     def allocate(self, roll: float, pitch: float, yaw: float, thrust: float) -> list[float]:
         """Normalised per-motor thrusts in [0, 1] for normalised torques and thrust.
@@ -147,43 +222,21 @@ class QuadXMixer:
             roll, pitch, yaw: normalised body torques (FRD), nominally in [−1, 1].
             thrust: collective thrust as a fraction of the four rotors' full thrust.
         """
-        u = [thrust + r * roll + p * pitch for r, p in zip(ROLL_MIX, PITCH_MIX, strict=True)]
-        with_yaw = [ui + y * yaw for ui, y in zip(u, YAW_MIX, strict=True)]
-        if min(u) >= 0.0 and min(with_yaw) >= 0.0 and max(u) <= 1.0 and max(with_yaw) <= 1.0:
-            # Nothing saturates, so every desaturation step below would be zero.
-            self.saturation_positive = self.saturation_negative = (False, False, False)
-            return with_yaw
-        _desaturate(u, _THRUST_MIX, lower_only=True)
-        _desaturate(u, ROLL_MIX)
-        _desaturate(u, PITCH_MIX)
-        for i, y in enumerate(YAW_MIX):
-            u[i] += y * yaw
-        _desaturate(u, YAW_MIX, upper=1.0 + YAW_HEADROOM)
-        _desaturate(u, _THRUST_MIX, lower_only=True)
-        u = [min(max(ui, 0.0), 1.0) for ui in u]
-        # The columns are orthogonal, so each axis's allocated torque is a projection.
-        roll_left = roll - sum(r * ui for r, ui in zip(ROLL_MIX, u, strict=True)) * 0.5
-        pitch_left = pitch - sum(p * ui for p, ui in zip(PITCH_MIX, u, strict=True)) * 0.5
-        yaw_left = yaw - sum(y * ui for y, ui in zip(YAW_MIX, u, strict=True)) * 0.25
-        eps = _UNALLOCATED_EPS
-        self.saturation_positive = (roll_left > eps, pitch_left > eps, yaw_left > eps)
-        self.saturation_negative = (roll_left < -eps, pitch_left < -eps, yaw_left < -eps)
-        return u
+        u, self.saturation_positive, self.saturation_negative = allocate(
+            float(roll), float(pitch), float(yaw), float(thrust)
+        )
+        return list(u)
 
     def thrust_to_command(self, thrust: float) -> float:
         """Motor command in [0, 1] that gives a normalised thrust in [0, 1].
 
         The inverse of ``thrust = f·c² + (1 − f)·c`` (PX4's FunctionMotors thrust curve).
         """
-        if thrust <= 0.0:
-            return 0.0
-        if self._linear:
-            return min(thrust, 1.0)
-        b = self._b_over_2a
-        return min(-b + math.sqrt(b * b + thrust * self._inv_a), 1.0)
+        return thrust_to_command(float(thrust), self._factor)
 
     def mix(self, torque: tuple[float, float, float], thrust: float) -> MotorCommands:
         """Motor commands for normalised body torques (roll, pitch, yaw) and thrust."""
-        u = self.allocate(torque[0], torque[1], torque[2], thrust)
-        to_command = self.thrust_to_command
-        return MotorCommands(np.array([to_command(ui) for ui in u]))
+        commands, self.saturation_positive, self.saturation_negative = mix(
+            torque[0], torque[1], torque[2], thrust, self._factor
+        )
+        return MotorCommands(commands)

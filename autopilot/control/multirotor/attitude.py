@@ -11,8 +11,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from autopilot.compiled import kernel
 from autopilot.params import check_params, param
 from autopilot.rotation import Quat, Vec3, quat_conjugate, quat_product
+
+AttitudeGains = tuple[float, float, float, float, float, float, float]
+"""MC_ROLL_P, MC_PITCH_P, the yaw error gain (MC_YAW_P over MC_YAW_WEIGHT), MC_YAW_WEIGHT,
+MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +84,7 @@ class AttitudeControlParams:
         check_params(self)
 
 
+@kernel
 def attitude_from_thrust(thrust_ned: Vec3, yaw_rad: float) -> Quat:
     """Attitude whose body z axis opposes the thrust and whose heading is ``yaw_rad``.
 
@@ -141,7 +147,16 @@ class AttitudeController:
     def params(self, params: AttitudeControlParams) -> None:
         self._params = params
         weight = params.yaw_weight
-        self._yaw_gain = params.yaw_p / weight if weight > 1e-4 else params.yaw_p
+        yaw_gain = params.yaw_p / weight if weight > 1e-4 else params.yaw_p
+        self._gains = (
+            float(params.roll_p),
+            float(params.pitch_p),
+            float(yaw_gain),
+            float(weight),
+            float(params.rollrate_max),
+            float(params.pitchrate_max),
+            float(params.yawrate_max),
+        )
 
     def update(self, q: Quat, q_sp: Quat, yaw_rate_rad_s: float) -> Vec3:
         """Body-rate setpoint (FRD) [rad/s] that turns attitude ``q`` towards ``q_sp``.
@@ -151,56 +166,62 @@ class AttitudeController:
             q_sp: attitude setpoint, body → NED.
             yaw_rate_rad_s: feed-forward rate about the NED z axis [rad/s].
         """
-        p = self._params
-        w, x, y, z = q
-        dw, dx, dy, dz = q_sp
-        # Body z axes in NED of the estimate and the setpoint.
-        ex, ey, ez = 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z
-        fx, fy, fz = (
-            2.0 * (dx * dz + dw * dy),
-            2.0 * (dy * dz - dw * dx),
-            dw * dw - dx * dx - dy * dy + dz * dz,
-        )
-        # Shortest rotation (in NED) from the current to the desired thrust direction.
-        cx, cy, cz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
-        dot = ex * fx + ey * fy + ez * fz
-        if dot < 0.0 and cx * cx + cy * cy + cz * cz < 1e-10:
-            # Thrust exactly reversed: rotate about the axis least aligned with e_z.
-            ax, ay, az = abs(ex), abs(ey), abs(ez)
-            if ax < ay:
-                ux, uy, uz = (1.0, 0.0, 0.0) if ax < az else (0.0, 0.0, 1.0)
-            else:
-                ux, uy, uz = (0.0, 1.0, 0.0) if ay < az else (0.0, 0.0, 1.0)
-            red: Quat = (0.0, ey * uz - ez * uy, ez * ux - ex * uz, ex * uy - ey * ux)
+        return attitude_rates(q, q_sp, yaw_rate_rad_s, self._gains)
+
+
+@kernel
+def attitude_rates(q: Quat, q_sp: Quat, yaw_rate_rad_s: float, gains: AttitudeGains) -> Vec3:
+    """:meth:`AttitudeController.update` with its gains (:data:`AttitudeGains`), compiled."""
+    roll_p, pitch_p, yaw_gain, yaw_weight, rollrate_max, pitchrate_max, yawrate_max = gains
+    w, x, y, z = q
+    dw, dx, dy, dz = q_sp
+    # Body z axes in NED of the estimate and the setpoint.
+    ex, ey, ez = 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), w * w - x * x - y * y + z * z
+    fx, fy, fz = (
+        2.0 * (dx * dz + dw * dy),
+        2.0 * (dy * dz - dw * dx),
+        dw * dw - dx * dx - dy * dy + dz * dz,
+    )
+    # Shortest rotation (in NED) from the current to the desired thrust direction.
+    cx, cy, cz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
+    dot = ex * fx + ey * fy + ez * fz
+    if dot < 0.0 and cx * cx + cy * cy + cz * cz < 1e-10:
+        # Thrust exactly reversed: rotate about the axis least aligned with e_z.
+        ax, ay, az = abs(ex), abs(ey), abs(ez)
+        if ax < ay:
+            ux, uy, uz = (1.0, 0.0, 0.0) if ax < az else (0.0, 0.0, 1.0)
         else:
-            red = (1.0 + dot, cx, cy, cz)
-        n = math.sqrt(red[0] ** 2 + red[1] ** 2 + red[2] ** 2 + red[3] ** 2)
-        red = (red[0] / n, red[1] / n, red[2] / n, red[3] / n)
-        if abs(red[1]) > 1.0 - 1e-5 or abs(red[2]) > 1.0 - 1e-5:
-            # Thrust reversed: full attitude control yields no yaw input anyway.
-            red = q_sp
-        else:
-            red = quat_product(red, q)
-        # The yaw between reduced and full setpoint, scaled by the yaw weight.
-        mw, _, _, mz = quat_product(quat_conjugate(red), q_sp)
-        if mw < 0.0:
-            mw, mz = -mw, -mz
-        mw, mz = min(max(mw, -1.0), 1.0), min(max(mz, -1.0), 1.0)
-        yaw_weight = p.yaw_weight
-        mixed = quat_product(
-            red,
-            (math.cos(yaw_weight * math.acos(mw)), 0.0, 0.0, math.sin(yaw_weight * math.asin(mz))),
-        )
-        # Error rotation from q to the mixed setpoint; 2·sin(α/2)·axis ≈ α·axis.
-        qe = quat_product(quat_conjugate(q), mixed)
-        two = 2.0 if qe[0] >= 0.0 else -2.0
-        rx, ry, rz = two * qe[1] * p.roll_p, two * qe[2] * p.pitch_p, two * qe[3] * self._yaw_gain
-        # Yaw-rate feed-forward about NED z, expressed in the body frame (R(q)ᵀ·e_z).
-        rx += yaw_rate_rad_s * 2.0 * (x * z - w * y)
-        ry += yaw_rate_rad_s * 2.0 * (y * z + w * x)
-        rz += yaw_rate_rad_s * (w * w - x * x - y * y + z * z)
-        return (
-            min(max(rx, -p.rollrate_max), p.rollrate_max),
-            min(max(ry, -p.pitchrate_max), p.pitchrate_max),
-            min(max(rz, -p.yawrate_max), p.yawrate_max),
-        )
+            ux, uy, uz = (0.0, 1.0, 0.0) if ay < az else (0.0, 0.0, 1.0)
+        red = (0.0, ey * uz - ez * uy, ez * ux - ex * uz, ex * uy - ey * ux)
+    else:
+        red = (1.0 + dot, cx, cy, cz)
+    # Squares as products: a compiled x ** 2 is x * x, which libm's pow is not always.
+    n = math.sqrt(red[0] * red[0] + red[1] * red[1] + red[2] * red[2] + red[3] * red[3])
+    red = (red[0] / n, red[1] / n, red[2] / n, red[3] / n)
+    if abs(red[1]) > 1.0 - 1e-5 or abs(red[2]) > 1.0 - 1e-5:
+        # Thrust reversed: full attitude control yields no yaw input anyway.
+        red = (dw, dx, dy, dz)
+    else:
+        red = quat_product(red, q)
+    # The yaw between reduced and full setpoint, scaled by the yaw weight.
+    mw, _, _, mz = quat_product(quat_conjugate(red), q_sp)
+    if mw < 0.0:
+        mw, mz = -mw, -mz
+    mw, mz = min(max(mw, -1.0), 1.0), min(max(mz, -1.0), 1.0)
+    mixed = quat_product(
+        red,
+        (math.cos(yaw_weight * math.acos(mw)), 0.0, 0.0, math.sin(yaw_weight * math.asin(mz))),
+    )
+    # Error rotation from q to the mixed setpoint; 2·sin(α/2)·axis ≈ α·axis.
+    qe = quat_product(quat_conjugate(q), mixed)
+    two = 2.0 if qe[0] >= 0.0 else -2.0
+    rx, ry, rz = two * qe[1] * roll_p, two * qe[2] * pitch_p, two * qe[3] * yaw_gain
+    # Yaw-rate feed-forward about NED z, expressed in the body frame (R(q)ᵀ·e_z).
+    rx += yaw_rate_rad_s * 2.0 * (x * z - w * y)
+    ry += yaw_rate_rad_s * 2.0 * (y * z + w * x)
+    rz += yaw_rate_rad_s * (w * w - x * x - y * y + z * z)
+    return (
+        min(max(rx, -rollrate_max), rollrate_max),
+        min(max(ry, -pitchrate_max), pitchrate_max),
+        min(max(rz, -yawrate_max), yawrate_max),
+    )

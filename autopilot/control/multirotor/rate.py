@@ -11,9 +11,19 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from autopilot.compiled import kernel
 from autopilot.control.multirotor.low_pass import low_pass_factor
 from autopilot.params import check_params, param
 from autopilot.rotation import Vec3
+
+RateGains = tuple[
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+    tuple[float, float, float, float],
+]
+"""P, I, D gains and integrator limit of roll, pitch and yaw."""
+_I_ATTENUATION_RAD_S = math.radians(400.0)
+"""The integrator's rate falls to zero for errors approaching this [rad/s]."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +89,11 @@ class RateControlParams:
         check_params(self)
 
 
+def _axis(p: float, i: float, d: float, limit: float) -> tuple[float, float, float, float]:
+    """One axis's P, I, D gains and integrator limit, as plain floats."""
+    return (float(p), float(i), float(d), float(limit))
+
+
 class RateController:
     """Body-rate PID to normalised torque (PX4 ``RateControl``).
 
@@ -86,8 +101,6 @@ class RateController:
     :meth:`set_saturation`), its rate is attenuated for errors approaching 400 °/s so
     that it does not wind up during flips, and it is clamped to ``MC_*_INT_LIM``.
     """
-
-    _I_ATTENUATION_RAD_S = math.radians(400.0)
 
     def __init__(self, params: RateControlParams | None = None) -> None:
         self.params = params or RateControlParams()
@@ -101,16 +114,17 @@ class RateController:
     @params.setter
     def params(self, params: RateControlParams) -> None:
         self._params = params
-        self._gains = (
-            (params.roll_p, params.roll_i, params.roll_d, params.roll_i_limit),
-            (params.pitch_p, params.pitch_i, params.pitch_d, params.pitch_i_limit),
-            (params.yaw_p, params.yaw_i, params.yaw_d, params.yaw_i_limit),
+        # Plain floats throughout: the kernel indexes the axes, which needs one element type.
+        self._gains: RateGains = (
+            _axis(params.roll_p, params.roll_i, params.roll_d, params.roll_i_limit),
+            _axis(params.pitch_p, params.pitch_i, params.pitch_d, params.pitch_i_limit),
+            _axis(params.yaw_p, params.yaw_i, params.yaw_d, params.yaw_i_limit),
         )
 
     def reset(self) -> None:
         """Forget integrators, derivative and saturation."""
-        self._integral = [0.0, 0.0, 0.0]
-        self._accel = [0.0, 0.0, 0.0]
+        self._integral: Vec3 = (0.0, 0.0, 0.0)
+        self._accel: Vec3 = (0.0, 0.0, 0.0)
         self._rates_prev: Vec3 | None = None
         self._saturated_positive = (False, False, False)
         self._saturated_negative = (False, False, False)
@@ -133,24 +147,66 @@ class RateController:
             rates_sp: body-rate setpoint [rad/s].
             landed: on the ground, where the integrators would only wind up.
         """
-        accel = self._accel
-        if self._rates_prev is not None and dt_s > 0.0:
-            k = low_pass_factor(self._params.accel_cutoff_hz, dt_s)
-            for i in range(3):
-                accel[i] += k * ((rates_frd[i] - self._rates_prev[i]) / dt_s - accel[i])
-        self._rates_prev = (rates_frd[0], rates_frd[1], rates_frd[2])
-        integral = self._integral
-        torque = [0.0, 0.0, 0.0]
-        for i, (kp, ki, kd, limit) in enumerate(self._gains):
-            error = rates_sp[i] - rates_frd[i]
-            torque[i] = kp * error + integral[i] - kd * accel[i]
-            if landed:
-                continue
-            if self._saturated_positive[i]:
-                error = min(error, 0.0)
-            if self._saturated_negative[i]:
-                error = max(error, 0.0)
-            attenuation = error / self._I_ATTENUATION_RAD_S
-            factor = max(0.0, 1.0 - attenuation * attenuation)
-            integral[i] = min(max(integral[i] + factor * ki * error * dt_s, -limit), limit)
-        return (torque[0], torque[1], torque[2])
+        rates: Vec3 = (float(rates_frd[0]), float(rates_frd[1]), float(rates_frd[2]))
+        previous = self._rates_prev
+        torque, self._integral, self._accel = rate_pid(
+            self._gains,
+            self._params.accel_cutoff_hz,
+            self._integral,
+            self._accel,
+            rates if previous is None else previous,
+            previous is not None,
+            dt_s,
+            rates,
+            rates_sp,
+            landed,
+            self._saturated_positive,
+            self._saturated_negative,
+        )
+        self._rates_prev = rates
+        return torque
+
+
+@kernel
+def rate_pid(
+    gains: RateGains,
+    accel_cutoff_hz: float,
+    integral: Vec3,
+    accel: Vec3,
+    rates_prev: Vec3,
+    differentiate: bool,
+    dt_s: float,
+    rates: Vec3,
+    rates_sp: Vec3,
+    landed: bool,
+    saturated_positive: tuple[bool, bool, bool],
+    saturated_negative: tuple[bool, bool, bool],
+) -> tuple[Vec3, Vec3, Vec3]:
+    """:meth:`RateController.update` on its state, compiled: the torque, the new integrals
+    and the new angular acceleration (``differentiate``: ``rates_prev`` holds the last
+    rates)."""
+    a = [accel[0], accel[1], accel[2]]
+    if differentiate and dt_s > 0.0:
+        k = low_pass_factor(accel_cutoff_hz, dt_s)
+        for i in range(3):
+            a[i] += k * ((rates[i] - rates_prev[i]) / dt_s - a[i])
+    state = [integral[0], integral[1], integral[2]]
+    torque = [0.0, 0.0, 0.0]
+    for i in range(3):
+        kp, ki, kd, limit = gains[i]
+        error = rates_sp[i] - rates[i]
+        torque[i] = kp * error + state[i] - kd * a[i]
+        if landed:
+            continue
+        if saturated_positive[i]:
+            error = min(error, 0.0)
+        if saturated_negative[i]:
+            error = max(error, 0.0)
+        attenuation = error / _I_ATTENUATION_RAD_S
+        factor = max(0.0, 1.0 - attenuation * attenuation)
+        state[i] = min(max(state[i] + factor * ki * error * dt_s, -limit), limit)
+    return (
+        (torque[0], torque[1], torque[2]),
+        (state[0], state[1], state[2]),
+        (a[0], a[1], a[2]),
+    )
