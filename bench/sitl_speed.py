@@ -8,7 +8,13 @@ against a bare pymavlink echo between two processes (the floor any MAVLink vehic
 Python could reach here). ``--breakdown`` then runs each vehicle once more with its parts
 timed (:data:`PARTS`) and prints what each costs per second of sim time.
 
-    python bench/sitl_speed.py [--seconds S] [--pings N] [--breakdown]
+The real-time factors are the medians of ``--runs`` runs (each alternating the stack and
+the physics, after a short run that is not counted); beside them stands the stack's CPU
+time per sim second, which on a machine shared with other work says what one core of its
+own would give. ``--write`` puts the figures in this benchmark's section of
+docs/benchmarks.md (:mod:`report`).
+
+    python bench/sitl_speed.py [--seconds S] [--runs N] [--pings N] [--breakdown] [--write]
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import autopilot.mavlink  # noqa: F401  (first: it selects MAVLink 2 before pyma
 # isort: split
 import numpy as np
 from pymavlink import mavutil
+from report import provenance, write_section
 
 from autopilot.estimation.core import DelayedHorizonFilter
 from autopilot.firmware import Firmware
@@ -91,11 +98,13 @@ def served_vehicle(kind: VehicleKind) -> Iterator[SitlServer]:
             peer.close()
 
 
-def stack_rtf(kind: VehicleKind, sim_seconds: float) -> float:
+def stack_rtf(kind: VehicleKind, sim_seconds: float) -> tuple[float, float]:
+    """The full stack's real-time factor, and its CPU time per sim second [ms]."""
     with served_vehicle(kind) as server:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         server.run(sim_seconds)
-        return sim_seconds / (time.perf_counter() - start)
+        cpu = time.process_time() - cpu_start
+        return sim_seconds / (time.perf_counter() - start), cpu / sim_seconds * 1e3
 
 
 PARTS: dict[str, list[tuple[type, str]]] = {
@@ -140,8 +149,9 @@ def timing(parts: dict[str, list[tuple[type, str]]]) -> Iterator[dict[str, float
             setattr(cls, name, method)
 
 
-def breakdown(kind: VehicleKind, sim_seconds: float) -> None:
-    """Print where a sim second of the full stack goes [ms of one core]."""
+def breakdown(kind: VehicleKind, sim_seconds: float) -> tuple[float, dict[str, float]]:
+    """The real-time factor of a run with its parts timed, and where a sim second of it
+    goes [ms of one core] (printed too)."""
     parts: dict[str, list[tuple[type, str]]] = {
         **PARTS,
         "vehicle step": [(SimulatedVehicle, "step")],
@@ -154,10 +164,12 @@ def breakdown(kind: VehicleKind, sim_seconds: float) -> None:
     nested = sum(t for label, t in totals.items() if label != "MAVLink service tick")
     totals["rest of the vehicle step"] = step - nested
     totals["the server's loop"] = wall - step - totals["MAVLink service tick"]
+    totals["total"] = wall
+    ms = {label: seconds / sim_seconds * 1e3 for label, seconds in totals.items()}
     print(f"{kind.value}: where a sim second goes at {sim_seconds / wall:.1f}x real time")
-    for label, seconds in totals.items():
-        print(f"  {label:42s} {seconds / sim_seconds * 1e3:6.2f} ms")
-    print(f"  {'total':42s} {wall / sim_seconds * 1e3:6.2f} ms")
+    for label, part_ms in ms.items():
+        print(f"  {label:42s} {part_ms:6.2f} ms")
+    return sim_seconds / wall, ms
 
 
 ECHO = """
@@ -217,30 +229,86 @@ def describe(times: list[float]) -> str:
     return f"median {statistics.median(ms):6.2f} ms, p95 {ms[int(0.95 * len(ms))]:6.2f} ms"
 
 
+def speed_table(speeds: dict[VehicleKind, list[tuple[float, float, float]]]) -> str:
+    """Markdown: per vehicle the median and the runs of (full stack, CPU ms, physics)."""
+    lines = [
+        "| vehicle | full stack [x real time] | runs | CPU per sim second [ms] "
+        "| physics alone [x] | ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    for kind, runs in speeds.items():
+        full, cpu, bare = (statistics.median(column) for column in zip(*runs, strict=True))
+        each = ", ".join(f"{run[0]:.1f}" for run in runs)
+        lines.append(
+            f"| {kind.value} | **{full:.1f}** | {each} | {cpu:.1f} ({1e3 / cpu:.0f}x on a core "
+            f"of its own) | {bare:.1f} | {full / bare:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def breakdown_table(parts: dict[VehicleKind, tuple[float, dict[str, float]]]) -> str:
+    """Markdown: ms of one core per sim second, by part (rows) and vehicle (columns)."""
+    kinds = list(parts)
+    lines = [
+        "| part | " + " | ".join(f"{k.value} ({parts[k][0]:.1f}x) [ms]" for k in kinds) + " |",
+        "|---|" + "---|" * len(kinds),
+    ]
+    for label in parts[kinds[0]][1]:
+        row = " | ".join(f"{parts[k][1][label]:.2f}" for k in kinds)
+        lines.append(f"| {label} | {row} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="sim time per vehicle")
+    parser.add_argument("--runs", type=int, default=3, help="runs per vehicle (median)")
     parser.add_argument("--pings", type=int, default=200)
     parser.add_argument(
         "--breakdown", action="store_true",
         help="then time each part of the stack in a further run per vehicle",
     )  # fmt: skip
+    parser.add_argument(
+        "--write", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
     args = parser.parse_args()
+    header = provenance()
+    speeds: dict[VehicleKind, list[tuple[float, float, float]]] = {}
     for kind in VehicleKind:
-        full, bare = stack_rtf(kind, args.seconds), physics_rtf(kind, args.seconds)
-        print(
-            f"{kind.value:6s} full stack at max speed: {full:6.1f}x real time "
-            f"(physics alone {bare:6.1f}x, ratio {full / bare:4.2f})"
-        )
+        speeds[kind] = []
+        stack_rtf(kind, 1.0)  # not counted: loads the compiled kernels, as any process does once
+        for _ in range(args.runs):
+            full, cpu_ms = stack_rtf(kind, args.seconds)
+            bare = physics_rtf(kind, args.seconds)
+            speeds[kind].append((full, cpu_ms, bare))
+            print(
+                f"{kind.value:6s} full stack at max speed: {full:6.1f}x real time, "
+                f"{cpu_ms:5.1f} ms CPU per sim second "
+                f"(physics alone {bare:6.1f}x, ratio {full / bare:4.2f})"
+            )
     with tempfile.TemporaryDirectory() as workdir:
         sitl = sitl_round_trip(args.pings, workdir)
     echo = echo_round_trip(args.pings)
-    print(f"COMMAND_LONG -> COMMAND_ACK, navstack sitl:  {describe(sitl)}")
-    print(f"COMMAND_LONG -> COMMAND_ACK, pymavlink echo: {describe(echo)}")
-    print(f"round-trip ratio sitl / echo: {statistics.median(sitl) / statistics.median(echo):.2f}")
-    if args.breakdown:
-        for kind in VehicleKind:
-            breakdown(kind, args.seconds)
+    round_trips = [
+        f"COMMAND_LONG -> COMMAND_ACK, navstack sitl:  {describe(sitl)}",
+        f"COMMAND_LONG -> COMMAND_ACK, pymavlink echo: {describe(echo)}",
+        f"round-trip ratio sitl / echo: {statistics.median(sitl) / statistics.median(echo):.2f}",
+    ]
+    print("\n".join(round_trips))
+    parts = {kind: breakdown(kind, args.seconds) for kind in VehicleKind} if args.breakdown else {}
+    if args.write:
+        body = [
+            "## SITL speed (`bench/sitl_speed.py`)",
+            header,
+            f"The whole stack at `--speedup max`, {args.seconds:g} s of sim time per run, "
+            f"median of {args.runs} runs:",
+            speed_table(speeds),
+            "Round trip on loopback:\n\n" + "\n".join(f"    {line}" for line in round_trips),
+        ]
+        if parts:
+            body += ["Where a sim second goes (one more run per vehicle, parts timed):"]
+            body += [breakdown_table(parts)]
+        write_section("bench/sitl_speed.py", "\n\n".join(body))
 
 
 if __name__ == "__main__":
