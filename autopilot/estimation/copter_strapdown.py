@@ -9,6 +9,7 @@ from collections import deque
 
 import numpy as np
 
+from autopilot.compiled import kernel
 from autopilot.constants import STANDARD_GRAVITY_MPS2
 from autopilot.estimation.copter_states import (
     ACCEL_BIAS,
@@ -33,6 +34,60 @@ from autopilot.rotation import (
 )
 
 _G = STANDARD_GRAVITY_MPS2
+
+# Compiled twins of the rotation helpers, for the kernel below (a kernel calls only
+# kernels); Python callers keep the plain functions, which cost less to call from Python.
+_quat_exp = kernel(quat_exp)
+_quat_normalised = kernel(quat_normalised)
+_dcm_from_quat = kernel(dcm_from_quat_floats)
+_rotate = kernel(rotate)
+
+
+@kernel
+def strapdown_step(
+    q0: Quat,
+    rate0: Vec3,
+    accel0_ned: Vec3,
+    has_accel0: bool,
+    velocity0: Vec3,
+    position0: Vec3,
+    rate: Vec3,
+    force: Vec3,
+    dt: float,
+) -> tuple[Quat, Vec3, Vec3, Vec3, Vec3]:
+    """One IMU sample integrated onto a strapdown solution (trapezoidal, as
+    :meth:`CopterOutputPredictor.step` describes), compiled.
+
+    Args:
+        q0, rate0, accel0_ned, velocity0, position0: the solution and the corrected rate
+            [rad/s] and NED specific force [m/s²] of its last sample (``has_accel0``
+            false: none yet, and the new sample's stands in for it).
+        rate, force: the new sample's bias-corrected rate [rad/s] and specific force
+            [m/s²], body FRD; dt: its interval [s].
+
+    Returns:
+        the new attitude, NED specific force, velocity and position, and the velocity
+        change due to specific force over the sample [m/s].
+    """
+    rx, ry, rz = rate
+    # The mean rate over the sample interval rotates the attitude.
+    turn = _quat_exp(
+        0.5 * (rate0[0] + rx) * dt, 0.5 * (rate0[1] + ry) * dt, 0.5 * (rate0[2] + rz) * dt
+    )
+    q = _quat_normalised(quat_product(q0, turn))
+    a1 = _rotate(_dcm_from_quat(q), force)
+    a0 = accel0_ned if has_accel0 else a1
+    # Velocity change due to specific force, trapezoidal; gravity added separately.
+    hdt = 0.5 * dt
+    dv = ((a0[0] + a1[0]) * hdt, (a0[1] + a1[1]) * hdt, (a0[2] + a1[2]) * hdt)
+    v0, p0 = velocity0, position0
+    v1 = (v0[0] + dv[0], v0[1] + dv[1], v0[2] + dv[2] + _G * dt)
+    p1 = (
+        p0[0] + (v0[0] + v1[0]) * hdt,
+        p0[1] + (v0[1] + v1[1]) * hdt,
+        p0[2] + (v0[2] + v1[2]) * hdt,
+    )
+    return q, a1, v1, p1, dv
 
 
 # A down-sampled IMU interval (EKF2's down-sampled IMU sample), as the horizon takes it:
@@ -119,23 +174,18 @@ class CopterOutputPredictor:
         """Integrate one bias-corrected IMU sample onto the newest state; returns the
         down-sampled interval it completes, if it does."""
         s = self.state
-        rx, ry, rz = rate
-        r0 = s.rate or rate
-        # The mean rate over the sample interval rotates the attitude.
-        turn = quat_exp(0.5 * (r0[0] + rx) * dt, 0.5 * (r0[1] + ry) * dt, 0.5 * (r0[2] + rz) * dt)
-        q = quat_normalised(quat_product(s.quaternion, turn))
-        a1 = rotate(dcm_from_quat_floats(q), force)
-        a0 = s.accel_ned or a1
-        # Velocity change due to specific force, trapezoidal; gravity added separately.
-        hdt = 0.5 * dt
-        dvx, dvy, dvz = (a0[0] + a1[0]) * hdt, (a0[1] + a1[1]) * hdt, (a0[2] + a1[2]) * hdt
-        v0, p0 = s.velocity, s.position
-        v1 = (v0[0] + dvx, v0[1] + dvy, v0[2] + dvz + _G * dt)
-        p1 = (
-            p0[0] + (v0[0] + v1[0]) * hdt,
-            p0[1] + (v0[1] + v1[1]) * hdt,
-            p0[2] + (v0[2] + v1[2]) * hdt,
+        q, a1, v1, p1, (dvx, dvy, dvz) = strapdown_step(
+            s.quaternion,
+            s.rate or rate,
+            s.accel_ned or force,
+            s.accel_ned is not None,
+            s.velocity,
+            s.position,
+            rate,
+            force,
+            dt,
         )
+        hdt = 0.5 * dt
         s.position, s.velocity, s.quaternion = p1, v1, q
         s.rate, s.accel_ned = rate, a1
         self.time_us = time_us

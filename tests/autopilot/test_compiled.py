@@ -19,6 +19,7 @@ from autopilot.control.mixer import allocate, mix, thrust_to_command
 from autopilot.control.multirotor.attitude import attitude_from_thrust, attitude_rates
 from autopilot.control.multirotor.low_pass import low_pass_factor
 from autopilot.control.multirotor.rate import rate_pid
+from autopilot.estimation.copter_strapdown import strapdown_step
 from autopilot.rotation import Quat, Vec3, quat_conjugate, quat_product
 
 finite = st.floats(-20.0, 20.0, allow_nan=False)
@@ -105,6 +106,24 @@ def test_rate_pid(
             rate_pid, gains, cutoff_hz, integral, accel, rates_prev, differentiate, 0.004,
             rates, rates_sp, landed, saturated_positive, saturated_negative,
         )  # fmt: skip
+
+
+@settings(max_examples=300, deadline=None)
+@given(unit_quaternions(), vec3, vec3, st.booleans(), vec3, vec3, vec3, vec3)
+def test_strapdown_step(
+    q: Quat,
+    rate0: Vec3,
+    accel0: Vec3,
+    has_accel0: bool,
+    velocity: Vec3,
+    position: Vec3,
+    rate: Vec3,
+    force: Vec3,
+) -> None:
+    for dt in (0.004, 0.0):  # a sample interval, and a repeated time stamp
+        check(strapdown_step, q, rate0, accel0, has_accel0, velocity, position, rate, force, dt)
+    tiny = (1e-9, -2e-9, 3e-9)  # the small-angle series of the rotation
+    check(strapdown_step, q, tiny, accel0, has_accel0, velocity, position, tiny, force, 0.004)
 
 
 @pytest.mark.parametrize("cutoff_hz", [0.0, 1.0, 30.0, 1000.0])
