@@ -102,32 +102,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def facts() -> str:
+    """The line a section starts with: command, commit, date (UTC) and machine, taken when
+    called (a bench calls it as it starts)."""
+    started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    return f"Command: `{command_line()}`; commit `{commit()}`; {started}; {machine()}."
+
+
+def write_section(name: str, title: str, body: str, args: argparse.Namespace, header: str) -> None:
+    """Set the bench's section of the page to ``body`` (markdown) under ``title``, the run's
+    ``header`` (:func:`facts`) and ``args.note``."""
+    note = ["", args.note] if args.note else []
+    text = "\n".join([f"## {title}", "", header, *note, "", body.strip()])
+    page = PAGE.read_text() if PAGE.exists() else HEADER
+    PAGE.write_text(replace_section(page, name, text))
+
+
 @contextlib.contextmanager
 def section(name: str, title: str, args: argparse.Namespace) -> Iterator[None]:
     """Print as usual inside; with ``args.write_docs``, then set the bench's section of the
-    page to the printed text, headed by ``title``, the run's facts and ``args.note``."""
-    write_docs, note = args.write_docs, args.note
-    started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    where, revision = machine(), commit()
+    page to the printed text (see :func:`write_section`)."""
+    header = facts()
     printed = io.StringIO()
     with contextlib.redirect_stdout(_Tee(sys.stdout, printed)):
         yield
-    if not write_docs:
-        return
-    body = "\n".join(
-        [
-            f"## {title}",
-            "",
-            f"Command: `{command_line()}`; commit `{revision}`; {started}; {where}.",
-            *(["", note] if note else []),
-            "",
-            "```",
-            printed.getvalue().rstrip(),
-            "```",
-        ]
-    )
-    page = PAGE.read_text() if PAGE.exists() else HEADER
-    PAGE.write_text(replace_section(page, name, body))
+    if args.write_docs:
+        write_section(name, title, f"```\n{printed.getvalue().rstrip()}\n```", args, header)
 
 
 def command_line() -> str:
