@@ -217,14 +217,20 @@ class VehicleLink:
         raise LinkError(f"no PARAM_VALUE for {name} after {retries + 1} tries")
 
     def send_body_velocity(
-        self, forward: float, right: float, down: float, yaw_rate: float
+        self,
+        forward: float,
+        right: float,
+        down: float,
+        yaw_rate: float,
+        time_boot_ms: int | None = None,
     ) -> None:
         """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_BODY_NED: velocity [m/s] forward /
         right / down in the heading frame and yaw rate [rad/s], MAVSDK's
-        ``set_velocity_body`` type mask."""
+        ``set_velocity_body`` type mask, stamped ``time_boot_ms`` (the vehicle time the
+        setpoint was computed at; default the newest heard)."""
         assert self.sysid is not None, "no heartbeat yet"
         self.mav.set_position_target_local_ned_send(
-            self.time_boot_ms,
+            self.time_boot_ms if time_boot_ms is None else time_boot_ms,
             self.sysid,
             self.compid,
             mavlink.MAV_FRAME_BODY_NED,

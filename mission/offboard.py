@@ -4,8 +4,10 @@ companion computer on a real PX4 drone or rover. This is ``navstack fly``.
 Sequence (PX4 offboard rules):
 
 1. wait for the vehicle's HEARTBEAT, then for health (SYS_STATUS pre-arm check bit,
-   a LOCAL_POSITION_NED and an OBSTACLE_DISTANCE); ask for the streams the policy needs
-   at the rates it needs (SET_MESSAGE_INTERVAL);
+   a LOCAL_POSITION_NED and ATTITUDE), then for obstacle information (OBSTACLE_DISTANCE or
+   DISTANCE_SENSOR, any layout: :mod:`mission.obstacles`) over all but ``max_unknown_fov``
+   of the policy's field of view, else the flight is refused; ask for the streams the
+   policy needs at the rates it needs (SET_MESSAGE_INTERVAL);
 2. arm (a refusal prints the vehicle's reason and ends with :data:`EXIT_REFUSED`); the
    copter takes off to ``takeoff_alt`` and waits until it holds there;
 3. stream zero-velocity setpoints for :data:`PRESTREAM_S` *before* asking for OFFBOARD
@@ -13,19 +15,23 @@ Sequence (PX4 offboard rules):
 4. per goal, every control period of *vehicle* time (``time_boot_ms``, so a SITL faster
    than real time is flown at its own pace): build the observation with the one shared
    function (:func:`policy.observation.build_observation`) from LOCAL_POSITION_NED,
-   ATTITUDE and OBSTACLE_DISTANCE — the EKF's estimate, as on a real vehicle — run the
-   actor, and send its setpoint (:func:`policy.actions.action_to_setpoint`) as
+   ATTITUDE and the obstacle map's beams — the EKF's estimate, as on a real vehicle — run
+   the actor, and send its setpoint (:func:`policy.actions.action_to_setpoint`) as
    SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_BODY_NED, re-sent at least every
-   :data:`RESEND_S` of vehicle time. The goal is reached when the estimate is inside the
-   task's arrival radius; a LIDAR range below the task's collision threshold, or the
-   task's step limit, fails it;
+   :data:`RESEND_S` of vehicle time and stamped with the vehicle time it was computed at; a
+   setpoint from an observation older than ``setpoint_max_age_s`` is never re-sent (a
+   stop goes instead). The goal is reached when the estimate is inside the task's arrival
+   radius; a known beam below the task's collision threshold, a crash the vehicle reports
+   (a CRITICAL STATUSTEXT naming a crash or a detected failure), or the task's step limit
+   fails it; obstacle information lost over more than ``max_unknown_fov`` of the field of
+   view stops the flight;
 5. at the end the copter lands and the rover holds; both disarm.
 
 Failures: a link silent for ``link_timeout_s`` is lost — the vehicle's own failsafe acts
 (PX4: HOLD after COM_OF_LOSS_T) — and the controller waits up to ``reconnect_s`` for it to
 come back, then takes OFFBOARD again and resumes the goal, or aborts with a message
-(:data:`EXIT_LINK_LOST`). A vehicle that leaves OFFBOARD by itself (a failsafe) aborts the
-flight (:data:`EXIT_FAILSAFE`). Ctrl-C, or SIGINT or SIGTERM from elsewhere (a
+(:data:`EXIT_LINK_LOST`). A vehicle that leaves OFFBOARD or disarms by itself (a failsafe)
+aborts the flight (:data:`EXIT_FAILSAFE`). Ctrl-C, or SIGINT or SIGTERM from elsewhere (a
 supervisor stopping the service, ``kill``), lands the copter or holds the rover before
 exiting (:data:`EXIT_INTERRUPTED`). A NACKed command is reported with its result.
 """
@@ -40,19 +46,19 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from autopilot.geodesy import GeoReference
 from autopilot.modes import FlightMode
 from mission.files import GLOBAL_FRAMES
 from mission.files import Mission as MissionFile
 from mission.link import LinkError, Message, VehicleLink, mavlink
+from mission.obstacles import STALE_S, BeamView, ObstacleLayoutError, ObstacleMap
 from policy.actions import action_to_setpoint
 from policy.observation import build_observation, distance_normaliser_m
-from policy.policy_file import Policy
 from policy.tasks import TaskSpec
 
 Array = NDArray[np.float64]
@@ -69,6 +75,13 @@ PRESTREAM_S = 1.0
 RESEND_S = 0.05
 """Longest gap between two setpoints [s of vehicle time]: 20 Hz, above PX4's 2 Hz minimum
 and the issue's 10 Hz."""
+SETPOINT_MAX_AGE_S = 0.5
+"""The oldest observation a re-sent setpoint may come from [s of vehicle time]: two and a
+half control periods of the aerial task."""
+MAX_UNKNOWN_FOV = 0.25
+"""Default largest share of the policy's field of view without obstacle information."""
+STOP = (0.0, 0.0, 0.0, 0.0)
+"""Zero velocity and yaw rate: hold where it is."""
 STREAM_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
@@ -83,12 +96,14 @@ class GoalResult:
 
     Attributes:
         goal_ned: the goal [m].
-        outcome: "reached", "collision" (LIDAR below the task's threshold), "timeout", or
-            "failsafe" (an evaluation episode the vehicle or a refusal ended).
+        outcome: "reached", "collision" (LIDAR below the task's threshold), "crash" (the
+            vehicle reported one), "timeout", or "failsafe" (an evaluation episode the
+            vehicle or a refusal ended).
         time_s: vehicle time spent on it [s].
         path_m: distance flown, from the estimate [m].
         min_lidar_m: smallest LIDAR range seen [m].
-        reason: why an episode ended in "failsafe" (the abort's message), else "".
+        reason: why an episode ended in "failsafe" (the abort's message) or "crash" (the
+            vehicle's report), else "".
     """
 
     goal_ned: Array
@@ -140,51 +155,23 @@ class FlightAbortError(Exception):
         self.reason = reason
 
 
-def ranges_from_obstacle_distance(msg: Message, spec: TaskSpec) -> Array:
-    """The task's LIDAR ranges [m] from OBSTACLE_DISTANCE: each task beam from the slot at
-    its angle (``angle_offset + i·increment_f``, clockwise; the SITL's layout, checked
-    against the task's beam by beam), ``max_distance + 1`` (no return) as the maximum
-    range."""
-    azimuths = np.degrees(spec.lidar.azimuths_rad)
-    increment = float(msg.increment_f) or float(msg.increment)
-    slots = (azimuths - float(msg.angle_offset)) / increment
-    index = np.round(slots).astype(int)
-    used = int(np.sum(np.asarray(msg.distances) != 0xFFFF))
-    if used < spec.lidar.beams:
-        raise ValueError(
-            f"OBSTACLE_DISTANCE carries fewer than the task's {spec.lidar.beams} beams"
-        )
-    off_grid = np.abs(slots - index) > 0.01 / increment
-    if np.any(off_grid) or index.min() < 0 or index.max() >= used:
-        beam = int(np.flatnonzero(off_grid | (index < 0) | (index >= used))[0])
-        raise ValueError(
-            f"OBSTACLE_DISTANCE's slots (from {msg.angle_offset:.2f}° by {increment:.2f}°) have "
-            f"none at the task's beam {beam} ({azimuths[beam]:.2f}°)"
-        )
-    distances = np.asarray(msg.distances, dtype=np.float64)[index]
-    ranges = distances / 100.0
-    no_return = distances > msg.max_distance
-    ranges[no_return] = spec.lidar.max_range_m
-    clipped: Array = np.clip(ranges, spec.lidar.min_range_m, spec.lidar.max_range_m)
-    return clipped
-
-
 def telemetry_observation(
     spec: TaskSpec,
     local_position: Message,
     attitude: Message,
-    obstacle_distance: Message,
+    ranges_m: Array,
     goal_ned: Array,
     previous_action: Array,
 ) -> tuple[NDArray[np.float32], dict[str, Array]]:
-    """The policy observation from telemetry, through the one shared function."""
+    """The policy observation from telemetry and the task's beams (``ranges_m`` [m], from
+    :meth:`mission.obstacles.ObstacleMap.view`), through the one shared function."""
     yaw = float(attitude.yaw)
     vn, ve = float(local_position.vx), float(local_position.vy)
     speed = vn * math.cos(yaw) + ve * math.sin(yaw)
     position = np.array([[local_position.x, local_position.y, local_position.z]], np.float64)
     return build_observation(
         spec,
-        ranges_from_obstacle_distance(obstacle_distance, spec)[None, :],
+        np.asarray(ranges_m, dtype=np.float64)[None, :],
         position,
         np.array([yaw]),
         np.asarray(goal_ned, dtype=np.float64)[None, :],
@@ -204,6 +191,14 @@ class ControllerSettings:
         heartbeat_timeout_s, health_timeout_s: how long to wait for the vehicle [s wall].
         link_timeout_s: silence after which the link counts as lost [s wall].
         reconnect_s: how long to wait for a lost link to come back [s wall].
+        max_unknown_fov: the largest share of the policy's field of view allowed to have
+            no obstacle information (0 to 1): more refuses the flight before arming, or
+            stops it in flight (:mod:`mission.obstacles`).
+        obstacle_stale_s: how long an obstacle reading stands [s of vehicle time].
+        obstacle_timeout_s: how long to wait for obstacle information to cover the field
+            of view before refusing [s wall].
+        setpoint_max_age_s: the oldest observation a setpoint may come from and still be
+            re-sent [s of vehicle time]; past it the controller sends a stop instead.
     """
 
     takeoff_alt_m: float = 1.5
@@ -211,6 +206,36 @@ class ControllerSettings:
     health_timeout_s: float = 60.0
     link_timeout_s: float = 3.0
     reconnect_s: float = 30.0
+    max_unknown_fov: float = MAX_UNKNOWN_FOV
+    obstacle_stale_s: float = STALE_S
+    obstacle_timeout_s: float = 10.0
+    setpoint_max_age_s: float = SETPOINT_MAX_AGE_S
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.max_unknown_fov <= 1.0:
+            raise ValueError(
+                f"the unknown share of the field of view must be 0 to 1, got {self.max_unknown_fov}"
+            )
+
+
+class FlyablePolicy(Protocol):
+    """What the controller flies: a task and an actor (:class:`policy.policy_file.Policy`,
+    :class:`policy.onnx_policy.OnnxPolicy`)."""
+
+    @property
+    def spec(self) -> TaskSpec: ...
+
+    def act(self, obs: ArrayLike) -> NDArray[np.float32]: ...
+
+
+def crash_report(msg: Message) -> str | None:
+    """The text of a STATUSTEXT that reports a crash (severity CRITICAL or worse, naming a
+    crash or a detected failure), else ``None``."""
+    if msg.get_type() != "STATUSTEXT" or int(msg.severity) > mavlink.MAV_SEVERITY_CRITICAL:
+        return None
+    text = str(msg.text).rstrip("\x00")
+    lowered = text.lower()
+    return text if "crash" in lowered or "failure detected" in lowered else None
 
 
 class OffboardController:
@@ -219,7 +244,7 @@ class OffboardController:
     def __init__(
         self,
         link: VehicleLink,
-        policy: Policy,
+        policy: FlyablePolicy,
         settings: ControllerSettings | None = None,
         say: Callable[[str], None] = print,
     ) -> None:
@@ -230,7 +255,27 @@ class OffboardController:
         self.say = say
         self.aerial = self.spec.aerial
         self._setpoint = (0.0, 0.0, 0.0, 0.0)
+        self._setpoint_ms = 0
         self._sent_ms = -1_000_000
+        self.obstacles = ObstacleMap(self.spec.lidar, self.settings.obstacle_stale_s)
+        self._obstacle_problem: str | None = None
+        self.crash: str | None = None
+        link.listeners.append(self._hear)
+
+    def close(self) -> None:
+        """Stop listening on the link (a link that outlives the controller)."""
+        if self._hear in self.link.listeners:
+            self.link.listeners.remove(self._hear)
+
+    def _hear(self, msg: Message) -> None:
+        """File obstacle readings and crash reports as they arrive."""
+        try:
+            self.obstacles.take(msg, self.link.time_boot_ms)
+        except ObstacleLayoutError as exc:
+            self._obstacle_problem = str(exc)
+        text = crash_report(msg)
+        if text is not None and self.crash is None:
+            self.crash = text
 
     # ------------------------------------------------------------------ the flight
 
@@ -245,6 +290,10 @@ class OffboardController:
                 self.say(result.line(index, len(goals), self.aerial))
                 if result.outcome == "collision":
                     raise FlightAbortError(EXIT_GOALS_MISSED, "stopped: too close to an obstacle")
+                if result.outcome == "crash":
+                    raise FlightAbortError(
+                        EXIT_GOALS_MISSED, f"stopped: the vehicle crashed ({result.reason})"
+                    )
             if report.reached < len(goals):
                 report.exit_code = EXIT_GOALS_MISSED
             self._finish()
@@ -268,6 +317,8 @@ class OffboardController:
         puts the vehicle back). A refusal or failsafe is the outcome ``"failsafe"``; the
         path flown goes into ``report``."""
         start_ms = self.link.time_boot_ms
+        self.obstacles.clear()
+        self.crash = None
         try:
             self._prepare()
             return self._fly_to(np.asarray(goal, dtype=np.float64), report)
@@ -288,6 +339,7 @@ class OffboardController:
         for message_id, rate in STREAM_RATES_HZ.items():
             link.set_message_rate(message_id, rate)
         link.wait(self._healthy, s.health_timeout_s, "the vehicle's pre-arm checks to pass")
+        self._wait_for_obstacle_information()
         ack = link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
         if not ack.accepted:
             reason = link.texts[-1] if link.texts else "no reason given"
@@ -303,11 +355,30 @@ class OffboardController:
         ready = status is not None and bool(
             status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
         )
-        return (
-            ready
-            and "LOCAL_POSITION_NED" in self.link.last
-            and ("OBSTACLE_DISTANCE" in self.link.last)
-        )
+        return ready and "LOCAL_POSITION_NED" in self.link.last and "ATTITUDE" in self.link.last
+
+    def _obstacle_view(self) -> BeamView:
+        return self.obstacles.view(float(self.link.last["ATTITUDE"].yaw), self.link.time_boot_ms)
+
+    def _wait_for_obstacle_information(self) -> None:
+        """Refuse a flight whose obstacle sensors leave too much of the policy's field of
+        view without information."""
+        limit = self.settings.max_unknown_fov
+        try:
+            self.link.wait(
+                lambda: self._obstacle_view().unknown_fraction <= limit,
+                self.settings.obstacle_timeout_s,
+                "obstacle information",
+            )
+        except LinkError:
+            view = self._obstacle_view()
+            problem = f" ({self._obstacle_problem})" if self._obstacle_problem else ""
+            raise FlightAbortError(
+                EXIT_REFUSED,
+                f"no obstacle information over {view.describe_unknown()}, more than the "
+                f"{limit:.0%} allowed{problem}: the vehicle sends no OBSTACLE_DISTANCE or "
+                "DISTANCE_SENSOR there",
+            ) from None
 
     def _take_off(self) -> None:
         link, height = self.link, self.settings.takeoff_alt_m
@@ -338,7 +409,7 @@ class OffboardController:
 
     def _enter_offboard(self) -> None:
         link = self.link
-        self._setpoint = (0.0, 0.0, 0.0, 0.0)
+        self._setpoint, self._setpoint_ms = STOP, link.time_boot_ms
         start_ms = link.time_boot_ms
         link.wait(
             lambda: self._keep_streaming() and link.time_boot_ms - start_ms >= PRESTREAM_S * 1e3,
@@ -352,11 +423,24 @@ class OffboardController:
                   "OFFBOARD mode")  # fmt: skip
         self.say("in OFFBOARD")
 
+    def _command(self, setpoint: tuple[float, float, float, float]) -> None:
+        """Make ``setpoint`` the one streamed, computed now, and send it at once."""
+        self._setpoint = setpoint
+        self._setpoint_ms = self.link.time_boot_ms
+        self._sent_ms = -1_000_000
+        self._keep_streaming()
+
     def _keep_streaming(self) -> bool:
-        """Re-send the current setpoint when due; always true (for use in waits)."""
-        if self.link.time_boot_ms - self._sent_ms >= RESEND_S * 1e3:
-            self.link.send_body_velocity(*self._setpoint)
-            self._sent_ms = self.link.time_boot_ms
+        """Re-send the current setpoint when due, stamped with the vehicle time it was
+        computed at; one older than ``setpoint_max_age_s`` is not re-sent but replaced by
+        a stop (zero velocity) computed now. Always true (for use in waits)."""
+        now = self.link.time_boot_ms
+        if now - self._sent_ms < RESEND_S * 1e3:
+            return True
+        if now - self._setpoint_ms > self.settings.setpoint_max_age_s * 1e3:
+            self._setpoint, self._setpoint_ms = STOP, now
+        self.link.send_body_velocity(*self._setpoint, time_boot_ms=self._setpoint_ms)
+        self._sent_ms = now
         return True
 
     def _fly_to(self, goal: Array, report: FlightReport) -> GoalResult:
@@ -383,12 +467,21 @@ class OffboardController:
             if last_position is not None:
                 path += float(np.linalg.norm(here - last_position))
             last_position = here
-            obs, raw = telemetry_observation(
-                spec, position, link.last["ATTITUDE"], link.last["OBSTACLE_DISTANCE"], goal,
-                previous,
-            )  # fmt: skip
-            min_lidar = min(min_lidar, float(raw["ranges_m"].min()))
+            view = self._obstacle_view()
             elapsed = (link.time_boot_ms - start_ms) / 1e3
+            if self.crash is not None:
+                self._command(STOP)
+                return GoalResult(goal, "crash", elapsed, path, min_lidar, self.crash)
+            if view.unknown_fraction > self.settings.max_unknown_fov:
+                self._command(STOP)
+                raise FlightAbortError(
+                    EXIT_FAILSAFE,
+                    f"stopped: obstacle information lost over {view.describe_unknown()}",
+                )
+            obs, raw = telemetry_observation(
+                spec, position, link.last["ATTITUDE"], view.ranges_m, goal, previous
+            )
+            min_lidar = min(min_lidar, view.nearest_known_m)
             outcome = None
             if float(raw["distance_m"][0]) < spec.goal_radius_m:
                 outcome = "reached"
@@ -397,23 +490,21 @@ class OffboardController:
             elif steps >= spec.max_steps:
                 outcome = "timeout"
             if outcome is not None:
-                self._setpoint = (0.0, 0.0, 0.0, 0.0)
-                self._sent_ms = -1_000_000
-                self._keep_streaming()
+                self._command(STOP)
                 return GoalResult(goal, outcome, elapsed, path, min_lidar)
             action = self.policy.act(obs[0])
             setpoint = action_to_setpoint(spec, action)
             assert setpoint.velocity is not None
-            self._setpoint = (*setpoint.velocity, setpoint.yaw_rate_rad_s)
-            self._sent_ms = -1_000_000
-            self._keep_streaming()
+            self._command((*setpoint.velocity, setpoint.yaw_rate_rad_s))
             previous = np.asarray(action, dtype=np.float64)
             steps += 1
 
     def _pump_or_reconnect(self) -> None:
         link, s = self.link, self.settings
         link.pump(0.02)
-        if link.mode is not FlightMode.OFFBOARD and link.mode is not None:
+        if self.crash is None and not link.armed and "HEARTBEAT" in link.last:
+            raise FlightAbortError(EXIT_FAILSAFE, "the vehicle disarmed by itself")
+        if self.crash is None and link.mode is not FlightMode.OFFBOARD and link.mode is not None:
             silent = time.monotonic() - link.last_heard_s
             if silent < s.link_timeout_s:
                 said = f" (it said: {link.texts[-1]!r})" if link.texts else ""
@@ -515,12 +606,15 @@ class FlySettings:
 
     Attributes:
         connect: pymavlink URL of the vehicle's offboard link.
-        policy: the policy file (.pt).
+        policy: the policy file (.pt), or an exported actor (.onnx, flown with
+            onnxruntime alone: :mod:`policy.onnx_policy`).
         goals: ``X,Y[,Z]`` each: north and east of home [m] and, for the copter, the
             altitude above home [m]; or none, with
         mission: a mission file (.plan, QGC WPL 110 or TOML goal list) to fly instead.
         takeoff_alt_m: copter takeoff height above home [m]; ``None``: the first goal's.
         heartbeat_timeout_s: how long to wait for the vehicle's heartbeat [s wall].
+        max_unknown_fov: the largest share of the policy's field of view allowed without
+            obstacle information (0 to 1; :class:`ControllerSettings`).
     """
 
     connect: str
@@ -529,6 +623,7 @@ class FlySettings:
     mission: Path | None = None
     takeoff_alt_m: float | None = None
     heartbeat_timeout_s: float = 30.0
+    max_unknown_fov: float = MAX_UNKNOWN_FOV
 
     def __post_init__(self) -> None:
         if bool(self.goals) == (self.mission is not None):
@@ -543,10 +638,24 @@ class FlySettings:
             raise ValueError(
                 f"the heartbeat timeout must be positive, got {self.heartbeat_timeout_s}"
             )
+        if not 0.0 <= self.max_unknown_fov <= 1.0:
+            raise ValueError(f"--max-unknown-fov must be 0 to 1, got {self.max_unknown_fov}")
 
 
 def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def _load_flyable(path: Path) -> FlyablePolicy:
+    """A policy file, or an exported ONNX actor (run by onnxruntime; torch is not imported
+    for it). Raises ``ValueError`` (a ``PolicyFileError``) with the reason."""
+    if path.suffix == ".onnx":
+        from policy.onnx_policy import load_onnx_policy
+
+        return load_onnx_policy(path)
+    from policy.policy_file import load_policy
+
+    return load_policy(path)
 
 
 def run_fly(settings: FlySettings) -> int:
@@ -554,7 +663,6 @@ def run_fly(settings: FlySettings) -> int:
     code is the flight's, or :data:`EXIT_REFUSED` for a policy, mission or goal the
     vehicle cannot fly."""
     from mission.files import MissionFileError, read_mission
-    from policy.policy_file import PolicyFileError, load_policy
 
     # SIGTERM too stops the flight safely; and SIGINT is taken even where it came in
     # ignored (a process started in the background by a script inherits SIGINT ignored,
@@ -563,8 +671,8 @@ def run_fly(settings: FlySettings) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
 
     try:
-        policy = load_policy(settings.policy)
-    except PolicyFileError as exc:
+        policy = _load_flyable(settings.policy)
+    except ValueError as exc:
         print(f"navstack fly: {exc}", file=sys.stderr)
         return EXIT_REFUSED
     aerial = policy.spec.aerial
@@ -584,7 +692,9 @@ def run_fly(settings: FlySettings) -> int:
         if takeoff is None:
             takeoff = -float(goals[0][2]) if aerial else 0.0
         controller = ControllerSettings(
-            takeoff_alt_m=takeoff, heartbeat_timeout_s=settings.heartbeat_timeout_s
+            takeoff_alt_m=takeoff,
+            heartbeat_timeout_s=settings.heartbeat_timeout_s,
+            max_unknown_fov=settings.max_unknown_fov,
         )
         report = OffboardController(link, policy, controller).fly(goals)
         return report.exit_code

@@ -8,9 +8,12 @@ vehicle is put back with navstack's episode-reset command (MAV_CMD_USER_1, see
 copter arms, takes off to the start altitude and enters OFFBOARD (the rover arms and
 enters OFFBOARD), then the policy flies to the goal within the task's step limit. The
 referee is what the controller sees — the EKF's estimate for arrival, the LIDAR for
-collision — as on a real vehicle; the episode's time is vehicle time. The report has the
-same fields as the other levels' (:class:`policy.evaluate.EvalReport`); rewards follow
-the task's rule (arrival reward, or the failure penalty).
+collision, the vehicle's own crash report (a collision too) — as on a real vehicle; the
+episode's time is vehicle time. The report has the same fields as the other levels'
+(:class:`policy.evaluate.EvalReport`); rewards follow the task's rule (arrival reward, or
+the failure penalty). The SITL reports obstacles in the layout asked for
+(``--obstacle-layout``), which the controller reads as a real vehicle's
+(:mod:`mission.obstacles`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ NAVSTACK_CMD_EPISODE_RESET = mavlink.MAV_CMD_USER_1
 OUTCOMES = {
     "reached": Outcome.SUCCESS,
     "collision": Outcome.COLLISION,
+    "crash": Outcome.COLLISION,
     "timeout": Outcome.TIMEOUT,
     "failsafe": Outcome.FAILSAFE,
 }
@@ -47,15 +51,18 @@ def evaluate_in_sitl(
     work_dir: Path,
     speedup: float = 10.0,
     say: Any = print,
+    obstacle_layout: str = "task",
 ) -> tuple[EvalReport, list[EpisodeRecord]]:
-    """Fly the fixed episodes in one SITL (module docstring)."""
+    """Fly the fixed episodes in one SITL (module docstring); the SITL reports obstacles
+    in ``obstacle_layout`` (``navstack sitl --obstacle-layout``)."""
     spec = policy.spec
     arena = load_world(world)
     vehicle = spec.vehicle.value
     seeds = episode_seeds(seed, episodes)
     records: list[EpisodeRecord] = []
-    protocol = ("--protocol", spec.protocol)  # the protocol's LIDAR on the vehicle
-    with running_sitl(work_dir, vehicle, world, speedup=f"{speedup:g}", extra=protocol) as sitl:
+    # The protocol's LIDAR on the vehicle, reported in the layout asked for.
+    extra = ("--protocol", spec.protocol, "--obstacle-layout", obstacle_layout)
+    with running_sitl(work_dir, vehicle, world, speedup=f"{speedup:g}", extra=extra) as sitl:
         link = VehicleLink(sitl.offboard_url)
         try:
             link.wait_heartbeat(30.0)
@@ -65,7 +72,10 @@ def evaluate_in_sitl(
                 settings = ControllerSettings(takeoff_alt_m=max(-float(start[2]), 0.3))
                 controller = OffboardController(link, policy, settings, say=lambda _: None)
                 report = FlightReport()
-                result = controller.fly_episode(goal, report)
+                try:
+                    result = controller.fly_episode(goal, report)
+                finally:
+                    controller.close()
                 outcome = OUTCOMES[result.outcome]
                 reward = spec.success_reward if outcome is Outcome.SUCCESS else spec.failure_reward
                 path = report.trajectory_ned or [tuple(start.tolist())]
@@ -95,6 +105,6 @@ def _reset(link: VehicleLink, start: np.ndarray, yaw: float, seed: int) -> None:
     if not ack.accepted:
         raise RuntimeError(f"episode reset refused ({ack.result_name}): {link.texts[-1:]}")
     # What was heard before the reset describes the old episode.
-    for stale in ("SYS_STATUS", "HEARTBEAT", "OBSTACLE_DISTANCE", "LOCAL_POSITION_NED"):
+    for stale in ("SYS_STATUS", "HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE"):
         link.last.pop(stale, None)
     link.wait(lambda: "HEARTBEAT" in link.last and not link.armed, 10.0, "the reset vehicle")

@@ -20,10 +20,11 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from autopilot.mavlink.telemetry.sensors import OBSTACLE_LAYOUTS
 from autopilot.modes import VehicleKind
 from mission.bundled import bundled_policies, bundled_policy
-from policy.envs import EVAL_FIDELITIES, FIDELITIES
-from policy.evaluate import PROCEDURES
+from mission.offboard import MAX_UNKNOWN_FOV
+from policy.envs import EVAL_FIDELITIES, FIDELITIES, PROCEDURES
 from policy.precision import HIDDEN_MATMULS
 from policy.study import BACKENDS, BUDGET_EPISODES, BUDGETS, WORLDS_MODES, StudyConfig
 from policy.tasks import PAPER_EPISODES, PROTOCOLS, TASKS, Robot
@@ -33,7 +34,10 @@ Handler = Callable[[argparse.Namespace], int]
 
 VEHICLES = tuple(kind.value for kind in VehicleKind)
 BUNDLED_POLICIES = bundled_policies()
-POLICY_HELP = f"a policy file (.pt), or {' / '.join(BUNDLED_POLICIES)} for a bundled one"
+POLICY_HELP = (
+    f"a policy file (.pt; for fly also an exported .onnx), or {' / '.join(BUNDLED_POLICIES)} "
+    "for a bundled one"
+)
 
 
 def _refuse(command: str, exc: Exception, exit_code: int = 2) -> int:
@@ -122,6 +126,7 @@ def _sitl(args: argparse.Namespace) -> int:
             ground_truth=args.ground_truth,
             duration_s=args.duration,
             protocol=args.protocol,
+            obstacle_layout=args.obstacle_layout,
         )
     except ValueError as exc:
         return _refuse("sitl", exc)
@@ -200,7 +205,7 @@ def _eval(args: argparse.Namespace) -> int:
         work = out or Path(tempfile.mkdtemp(prefix="navstack-eval-"))
         report, records = evaluate_in_sitl(
             policy, world, settings.episodes, settings.seed, work / "sitl",
-            speedup=settings.speedup,
+            speedup=settings.speedup, obstacle_layout=args.obstacle_layout,
         )  # fmt: skip
     elif settings.procedure == "authors":
         assert settings.fidelity != "sitl"  # EvalSettings refuses it
@@ -219,14 +224,15 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from policy.policy_file import PolicyFileError, export_torchscript, load_policy
+    from policy.onnx_export import export_onnx
+    from policy.policy_file import PolicyFileError, load_policy
 
     try:
         policy = load_policy(args.policy)
     except PolicyFileError as exc:
         return _refuse("export", exc)
-    export_torchscript(policy, args.out)
-    print(f"TorchScript module written to {args.out}")
+    export_onnx(policy, args.out)
+    print(f"ONNX actor written to {args.out} (navstack fly --policy {args.out} flies it)")
     return 0
 
 
@@ -241,6 +247,7 @@ def _fly(args: argparse.Namespace) -> int:
             mission=args.mission,
             takeoff_alt_m=args.takeoff_alt,
             heartbeat_timeout_s=args.heartbeat_timeout,
+            max_unknown_fov=args.max_unknown_fov,
         )
     except ValueError as exc:
         return _refuse("fly", exc, EXIT_REFUSED)
@@ -382,6 +389,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--protocol", choices=PROTOCOLS, default="navstack",
         help="whose LIDAR layout the vehicle carries (docs/protocols.md)",
     )  # fmt: skip
+    sitl.add_argument(
+        "--obstacle-layout", choices=OBSTACLE_LAYOUTS, default="task",
+        help="how the vehicle reports obstacles: task (the task's beams in OBSTACLE_DISTANCE), "
+        "px4-72 (72 sectors of 5 deg, north-aligned), distance-sensors (8 rangefinders)",
+    )  # fmt: skip
     sitl.set_defaults(handler=_sitl)
 
     fly = commands.add_parser("fly", help="fly a policy over MAVLink as an offboard controller")
@@ -397,6 +409,11 @@ def build_parser() -> argparse.ArgumentParser:
     goals.add_argument("--mission", type=Path, help="a .plan, QGC WPL 110 or TOML goal file")
     fly.add_argument("--takeoff-alt", type=float, help="[m] (default: the first goal's)")
     fly.add_argument("--heartbeat-timeout", type=float, default=30.0, help="[s]")
+    fly.add_argument(
+        "--max-unknown-fov", type=float, default=MAX_UNKNOWN_FOV,
+        help="largest share (0-1) of the policy's field of view allowed without obstacle "
+        f"information: more refuses or stops the flight (default {MAX_UNKNOWN_FOV:g})",
+    )  # fmt: skip
     fly.set_defaults(handler=_fly)
 
     demo = commands.add_parser(
@@ -459,6 +476,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="sitl: the offboard controller against navstack sitl over MAVLink",
     )  # fmt: skip
     evaluate.add_argument("--speedup", type=float, default=10.0, help="SITL speed-up")
+    evaluate.add_argument(
+        "--obstacle-layout", choices=OBSTACLE_LAYOUTS, default="task",
+        help="how the SITL reports obstacles (sitl fidelity; see navstack sitl)",
+    )  # fmt: skip
     evaluate.add_argument(
         "--protocol", choices=PROTOCOLS,
         help="refuse a policy trained for another protocol (default: the policy's own)",
@@ -535,9 +556,11 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     reproduce.set_defaults(handler=_reproduce)
 
-    export = commands.add_parser("export", help="export a policy file to TorchScript")
+    export = commands.add_parser(
+        "export", help="export a policy's actor as ONNX (navstack fly runs it with onnxruntime)"
+    )
     export.add_argument("--policy", type=_policy_file, required=True, help=POLICY_HELP)
-    export.add_argument("--out", type=Path, required=True, help="the .ts file to write")
+    export.add_argument("--out", type=Path, required=True, help="the .onnx file to write")
     export.set_defaults(handler=_export)
 
     simcheck = commands.add_parser(

@@ -25,7 +25,7 @@ The layouts:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -104,6 +104,22 @@ AUTHORS_AERIAL_LIDAR = LidarParams(
     max_range_m=10.0,
     noise_std_m=0.0,
 )
+
+ALL_ROUND_BEAMS = 360
+"""Beams of an all-round scanner (:func:`all_round`): one per degree."""
+
+
+def all_round(params: LidarParams) -> LidarParams:
+    """A 360° scanner with ``params``' span, noise, rate and mount, one beam per degree from
+    forward, clockwise: the LIDAR behind the ``px4-72`` and ``distance-sensors`` obstacle
+    layouts (``navstack sitl --obstacle-layout``), whose sectors take its nearest returns."""
+    return replace(
+        params,
+        beams=ALL_ROUND_BEAMS,
+        first_azimuth_rad=0.0,
+        spacing_rad=2 * math.pi / ALL_ROUND_BEAMS,
+    )
+
 
 LAYOUTS: dict[str, dict[str, LidarParams]] = {
     "navstack": {"aerial": AERIAL_LIDAR, "terrestrial": TERRESTRIAL_LIDAR},

@@ -41,9 +41,9 @@ from autopilot.mavlink.offboard import OffboardReceiver
 from autopilot.mavlink.params import ParamProtocol
 from autopilot.mavlink.signing import LinkSigning
 from autopilot.mavlink.streams import StreamScheduler
-from autopilot.mavlink.telemetry import Telemetry, answer_timesync
+from autopilot.mavlink.telemetry import OBSTACLE_LAYOUTS, Telemetry, answer_timesync
 from autopilot.modes import VehicleKind
-from sitl.lidar import LAYOUTS
+from sitl.lidar import LAYOUTS, all_round
 from sitl.vehicle import SimulatedVehicle
 
 STEPS_PER_TICK = 5
@@ -234,6 +234,8 @@ class SitlServer:
         signing_key: 32-byte MAVLink 2 signing key; ``None`` leaves links unsigned.
         tlog: write every frame in and out to this file.
         ground_truth: stream SIM_STATE (the simulator's truth) for evaluation.
+        obstacle_layout: how telemetry reports the LIDAR
+            (:data:`autopilot.mavlink.telemetry.OBSTACLE_LAYOUTS`).
     """
 
     def __init__(
@@ -247,6 +249,7 @@ class SitlServer:
         signing_key: bytes | None = None,
         tlog: Path | None = None,
         ground_truth: bool = False,
+        obstacle_layout: str = "task",
     ) -> None:
         if speedup is not None and not speedup > 0:
             raise ValueError(f"speedup must be positive, got {speedup}")
@@ -277,7 +280,7 @@ class SitlServer:
             commander, self.streams, self.missions, geo, self._reset, self.address
         )
         self.offboard = OffboardReceiver(commander, self.address)
-        self.telemetry = Telemetry(vehicle, self.address)
+        self.telemetry = Telemetry(vehicle, self.address, obstacle_layout=obstacle_layout)
         for name, factory in self.telemetry.factories().items():
             self.streams.register(name, factory)
         if ground_truth:
@@ -421,6 +424,11 @@ class SitlSettings:
         duration_s: stop after this much sim time [s]; ``None``: when stopped.
         protocol: whose LIDAR the vehicle carries (:data:`sitl.lidar.LAYOUTS`): the
             ``navstack`` protocol's (the paper's text) or the ``authors``'.
+        obstacle_layout: how the vehicle reports obstacles
+            (:data:`autopilot.mavlink.telemetry.OBSTACLE_LAYOUTS`): ``task``, the
+            protocol's LIDAR beams in OBSTACLE_DISTANCE; ``px4-72`` and
+            ``distance-sensors``, an all-round scanner of the protocol LIDAR's span
+            (:func:`sitl.lidar.all_round`) in PX4's 72 sectors or a ring of rangefinders.
     """
 
     vehicle: VehicleKind = VehicleKind.COPTER
@@ -440,9 +448,14 @@ class SitlSettings:
     ground_truth: bool = False
     duration_s: float | None = None
     protocol: str = "navstack"
+    obstacle_layout: str = "task"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "vehicle", VehicleKind(self.vehicle))
+        if self.obstacle_layout not in OBSTACLE_LAYOUTS:
+            raise ValueError(
+                f"obstacle layout must be one of {OBSTACLE_LAYOUTS}, got {self.obstacle_layout!r}"
+            )
         if self.protocol not in LAYOUTS:
             raise ValueError(f"protocol must be one of {tuple(LAYOUTS)}, got {self.protocol!r}")
         if self.instance < 0:
@@ -490,6 +503,8 @@ def run_sitl(settings: SitlSettings) -> int:
     geo = GeoReference(*settings.home) if settings.home else GeoReference()
     params = settings.params_path
     lidar = LAYOUTS[settings.protocol][VEHICLE_ROBOT[kind]]
+    if settings.obstacle_layout != "task":
+        lidar = all_round(lidar)
     vehicle = SimulatedVehicle(
         VehicleConfig(kind, world, seed=settings.seed, start_ned=settings.start_ne_m, geo=geo,
                       params_path=params, lidar=lidar)
@@ -505,6 +520,7 @@ def run_sitl(settings: SitlSettings) -> int:
             signing_key=key,
             tlog=settings.tlog,
             ground_truth=settings.ground_truth,
+            obstacle_layout=settings.obstacle_layout,
         )
     except OSError as exc:
         raise SystemExit(f"navstack sitl: {exc.strerror or exc}") from None

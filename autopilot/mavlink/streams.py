@@ -37,6 +37,7 @@ DEFAULT_RATES_HZ: Mapping[str, float] = {
     "ATTITUDE_QUATERNION": 20.0,
     "LOCAL_POSITION_NED": 30.0,
     "OBSTACLE_DISTANCE": 5.0,
+    "DISTANCE_SENSOR": 5.0,
     "ESTIMATOR_STATUS": 1.0,
     "ALTITUDE": 1.0,
     "SYSTEM_TIME": 1.0,
@@ -47,13 +48,15 @@ HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, MISSION_CURRENT (MAVLink: nominally 1
 HOME_POSITION, BATTERY_STATUS, GPS_RAW_INT and VFR_HUD at PX4's "normal" (GCS link)
 rates; ATTITUDE, GLOBAL_POSITION_INT and LOCAL_POSITION_NED faster, between PX4's normal
 and "onboard" rates, because an offboard controller listens on this link;
-OBSTACLE_DISTANCE at the LIDAR's sweep rate; ESTIMATOR_STATUS, ALTITUDE and SYSTEM_TIME
+OBSTACLE_DISTANCE and DISTANCE_SENSOR (where the vehicle has rangefinders) at the LIDAR's
+sweep rate; ESTIMATOR_STATUS, ALTITUDE and SYSTEM_TIME
 at 1 Hz.
 A registered message not listed here is off until SET_MESSAGE_INTERVAL turns it on.
 """
 
-Factory = Callable[[], Message | None]
-"""Builds the current instance of a message; ``None`` when it cannot now (e.g. no home)."""
+Factory = Callable[[], Message | list[Message] | None]
+"""Builds the current instance of a message; ``None`` when it cannot now (e.g. no home); a
+list where one stream is several messages (one DISTANCE_SENSOR per rangefinder)."""
 
 
 @dataclass(slots=True)
@@ -151,8 +154,14 @@ class StreamScheduler:
         self._wake_us = min(
             (s.next_us for s in self._streams.values() if s.next_us is not None), default=None
         )
-        messages = [self._streams[name].factory() for name in due]
-        return [message for message in messages if message is not None]
+        messages: list[Message] = []
+        for name in due:
+            built = self._streams[name].factory()
+            if isinstance(built, list):
+                messages += built
+            elif built is not None:
+                messages.append(built)
+        return messages
 
     def _available(self, msg_id: float) -> tuple[str | None, Verdict]:
         if not math.isfinite(msg_id) or msg_id != int(msg_id):

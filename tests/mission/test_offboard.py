@@ -12,12 +12,8 @@ from autopilot.mavlink.offboard import decode_setpoint
 from autopilot.mavlink.telemetry import Telemetry
 from autopilot.modes import VehicleKind
 from mission.link import BODY_VELOCITY_MASK, mavlink
-from mission.offboard import (
-    FlySettings,
-    parse_goal,
-    ranges_from_obstacle_distance,
-    telemetry_observation,
-)
+from mission.obstacles import ObstacleMap
+from mission.offboard import FlySettings, parse_goal, telemetry_observation
 from policy.actions import action_to_setpoint
 from policy.envs import AerialNavEnv, TerrestrialNavEnv
 from policy.tasks import AERIAL, TERRESTRIAL
@@ -46,9 +42,12 @@ def test_telemetry_observation_equals_the_envs(
     telemetry = Telemetry(vehicle, None)
     position = _over_the_wire(telemetry.local_position_ned())
     attitude = _over_the_wire(telemetry.attitude())
-    scan = _over_the_wire(telemetry.obstacle_distance())
+    obstacles = ObstacleMap(spec.lidar)
+    obstacles.take(_over_the_wire(telemetry.obstacle_distance()), now_ms=0)
+    view = obstacles.view(float(attitude.yaw), now_ms=0)
+    assert view.known.all()
     rebuilt, raw = telemetry_observation(
-        spec, position, attitude, scan, env.full.goal, env.full.previous_action
+        spec, position, attitude, view.ranges_m, env.full.goal, env.full.previous_action
     )
     tolerance = np.full(spec.observation_size, 1e-5)
     tolerance[: spec.lidar.beams] = 0.0051 / spec.lidar.max_range_m  # ranges in whole cm
@@ -58,17 +57,6 @@ def test_telemetry_observation_equals_the_envs(
         tolerance[-2:] = 1e-4
     np.testing.assert_array_less(np.abs(rebuilt[0] - obs), tolerance + 1e-7)
     assert raw["ranges_m"].shape == (1, spec.lidar.beams)
-
-
-def test_obstacle_distance_layout_is_checked() -> None:
-    env = TerrestrialNavEnv(fidelity="full")
-    env.reset(seed=1)
-    assert env.full is not None
-    scan = _over_the_wire(Telemetry(env.full.vehicle, None).obstacle_distance())
-    ranges = ranges_from_obstacle_distance(scan, TERRESTRIAL)
-    assert ranges.shape == (10,) and np.all(ranges <= TERRESTRIAL.lidar.max_range_m)
-    with pytest.raises(ValueError, match="fewer than the task's 20 beams"):
-        ranges_from_obstacle_distance(scan, AERIAL)
 
 
 def test_goal_parsing() -> None:

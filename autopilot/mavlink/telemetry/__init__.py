@@ -28,7 +28,8 @@ method's docstring has the details):
   position, speed, accuracy and home (body rates are the last gyro sample less the
   estimated gyro bias, PX4's vehicle_angular_velocity), and SIM_STATE's ground truth;
 - :mod:`~autopilot.mavlink.telemetry.sensors`: the last GPS solution, battery reading
-  and LIDAR sweep.
+  and LIDAR sweep (in one of the obstacle layouts: the task's beams, PX4's 72 sectors, or a
+  ring of rangefinders).
 
 Timestamps: ``time_boot_ms`` / ``time_usec`` are vehicle time since boot (the sim clock),
 of the sample or solution a message carries, else of now. Units are converted in one place,
@@ -39,6 +40,7 @@ from autopilot.mavlink import SERVICE_CAPABILITIES, Address
 from autopilot.mavlink.offboard import OFFBOARD_CAPABILITIES
 from autopilot.mavlink.streams import Factory
 from autopilot.mavlink.telemetry.sensors import (
+    OBSTACLE_LAYOUTS,
     OBSTACLE_SLOTS,
     ObstacleLayout,
     SensorMessages,
@@ -67,6 +69,7 @@ class Telemetry(StatusMessages, StateMessages, SensorMessages):
             SET_POSITION_TARGET_LOCAL_NED (:mod:`autopilot.mavlink.offboard`).
         epoch_unix_us: UNIX time of vehicle time 0 [µs] for SYSTEM_TIME; ``None`` when
             unknown (SYSTEM_TIME then carries 0, as MAVLink asks).
+        obstacle_layout: how the LIDAR is reported (:data:`OBSTACLE_LAYOUTS`).
     """
 
     def __init__(
@@ -75,14 +78,22 @@ class Telemetry(StatusMessages, StateMessages, SensorMessages):
         address: Address | None = None,
         capabilities: int = SERVICE_CAPABILITIES | OFFBOARD_CAPABILITIES,
         epoch_unix_us: int | None = SIM_EPOCH_UNIX_US,
+        obstacle_layout: str = "task",
     ) -> None:
+        if obstacle_layout not in OBSTACLE_LAYOUTS:
+            raise ValueError(f"obstacle layout must be one of {OBSTACLE_LAYOUTS}")
+        self.obstacle_layout = obstacle_layout
         self.source = source
         self.address = address or Address()
         self.capabilities = capabilities
         self.epoch_unix_us = epoch_unix_us
 
     def factories(self) -> dict[str, Factory]:
-        """Every message but SIM_STATE, by name, for ``StreamScheduler.register``."""
+        """Every message but SIM_STATE, by name, for ``StreamScheduler.register``
+        (DISTANCE_SENSOR in the ``distance-sensors`` layout only)."""
+        rangefinders: dict[str, Factory] = {}
+        if self.obstacle_layout == "distance-sensors":
+            rangefinders["DISTANCE_SENSOR"] = self.distance_sensors
         return {
             "HEARTBEAT": self.heartbeat,
             "SYS_STATUS": self.sys_status,
@@ -100,11 +111,13 @@ class Telemetry(StatusMessages, StateMessages, SensorMessages):
             "OBSTACLE_DISTANCE": self.obstacle_distance,
             "SYSTEM_TIME": self.system_time,
             "AUTOPILOT_VERSION": self.autopilot_version,
+            **rangefinders,
         }
 
 
 __all__ = [
     "FLIGHT_SW_VERSION",
+    "OBSTACLE_LAYOUTS",
     "OBSTACLE_SLOTS",
     "SENSORS_PRESENT",
     "SIM_EPOCH_UNIX_US",

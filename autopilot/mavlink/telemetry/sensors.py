@@ -1,5 +1,16 @@
-"""The vehicle's sensors as they last reported: GPS_RAW_INT, BATTERY_STATUS and
-OBSTACLE_DISTANCE (the LIDAR in the body frame)."""
+"""The vehicle's sensors as they last reported: GPS_RAW_INT, BATTERY_STATUS, and the LIDAR
+in one of the obstacle layouts of :data:`OBSTACLE_LAYOUTS`:
+
+- ``task``: OBSTACLE_DISTANCE with the task's own beams in its slots, body frame
+  (:func:`obstacle_distance_layout`);
+- ``px4-72``: OBSTACLE_DISTANCE in the layout of PX4's collision prevention map, 72
+  sectors of 5° (the integer ``increment``, ``increment_f`` 0), north-aligned
+  (MAV_FRAME_LOCAL_NED, turned with the estimate's heading), each sector the nearest
+  return of an all-round scan within it, as a 360° LIDAR's driver bins its points;
+- ``distance-sensors``: no OBSTACLE_DISTANCE but one DISTANCE_SENSOR per rangefinder of a
+  ring of :data:`RANGEFINDERS` facing MAV_SENSOR_ROTATION_NONE, YAW_45 … YAW_315, each
+  the nearest return within its 45° field of view (an ultrasonic ring's reading).
+"""
 
 from __future__ import annotations
 
@@ -8,6 +19,7 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
+from numpy.typing import NDArray
 
 from autopilot.hardware import GpsFixType, LidarScan
 from autopilot.mavlink import Message, mavlink
@@ -28,6 +40,13 @@ from autopilot.mavlink.telemetry.units import (
 
 OBSTACLE_SLOTS: Final = 72
 """Length of OBSTACLE_DISTANCE ``distances``."""
+OBSTACLE_LAYOUTS: Final = ("task", "px4-72", "distance-sensors")
+"""How a vehicle reports its obstacles (module docstring; ``navstack sitl --obstacle-layout``)."""
+PX4_SECTOR_DEG: Final = 5
+"""The sector width of PX4's collision prevention map [deg]."""
+RANGEFINDERS: Final = 8
+"""Rangefinders in the ``distance-sensors`` ring, one per 45° MAV_SENSOR_ORIENTATION."""
+RANGEFINDER_FOV_DEG: Final = 360.0 / RANGEFINDERS
 
 
 def _battery_voltages(volts: float) -> list[int]:
@@ -88,8 +107,27 @@ def obstacle_distance_layout(scan: LidarScan) -> ObstacleLayout:
     return ObstacleLayout(round(float(angles[0]), 6), increment, order)
 
 
+def nearest_per_sector(
+    angles_deg: NDArray[np.float64], ranges_m: NDArray[np.float64], sectors: int
+) -> NDArray[np.float64]:
+    """The nearest range [m] in each of ``sectors`` equal sectors, sector ``i`` centred on
+    ``i·360/sectors`` degrees; NaN where no beam falls."""
+    width = 360.0 / sectors
+    index = np.round(np.asarray(angles_deg) / width).astype(np.int64) % sectors
+    nearest = np.full(sectors, np.inf)
+    np.minimum.at(nearest, index, np.asarray(ranges_m, dtype=np.float64))
+    result: NDArray[np.float64] = np.where(np.isinf(nearest), np.nan, nearest)
+    return result
+
+
 class SensorMessages(MessageGroup):
-    """GPS_RAW_INT, BATTERY_STATUS, OBSTACLE_DISTANCE."""
+    """GPS_RAW_INT, BATTERY_STATUS, OBSTACLE_DISTANCE, DISTANCE_SENSOR.
+
+    Attributes:
+        obstacle_layout: one of :data:`OBSTACLE_LAYOUTS`.
+    """
+
+    obstacle_layout: str = "task"
 
     def gps_raw_int(self) -> Message | None:
         """GPS_RAW_INT of the last GPS sample, as PX4 fills it.
@@ -167,10 +205,14 @@ class SensorMessages(MessageGroup):
         A beam without a return (its range at the sensor's maximum) reads
         ``max_distance + 1``, MAVLink's "no obstacle"; slots past the last beam are
         UINT16_MAX, "not used". ``min_distance``/``max_distance`` [cm] are the sensor's.
+        In the ``px4-72`` layout, :meth:`_px4_obstacle_distance`; none in
+        ``distance-sensors``.
         """
         scan = self._firmware.last_scan
-        if scan is None:
+        if scan is None or self.obstacle_layout == "distance-sensors":
             return None
+        if self.obstacle_layout == "px4-72":
+            return self._px4_obstacle_distance(scan)
         layout = obstacle_distance_layout(scan)
         offset, increment = layout.offset_deg, layout.increment_deg
         max_cm = cm(scan.max_range_m)
@@ -190,3 +232,65 @@ class SensorMessages(MessageGroup):
             offset,
             mavlink.MAV_FRAME_BODY_FRD,
         )
+
+    def _px4_obstacle_distance(self, scan: LidarScan) -> Message | None:
+        """The ``px4-72`` layout: 72 north-aligned sectors of 5° (MAV_FRAME_LOCAL_NED), the
+        scan's beams turned by the estimate's heading (``None`` before there is one); a
+        sector whose nearest beam has no return reads ``max_distance + 1``, one no beam
+        falls in UINT16_MAX."""
+        estimate = self._estimate()
+        if estimate is None:
+            return None
+        bearings = np.degrees(np.asarray(scan.angles_rad, dtype=np.float64) + estimate.yaw)
+        nearest = nearest_per_sector(bearings, np.asarray(scan.ranges_m), OBSTACLE_SLOTS)
+        max_cm = cm(scan.max_range_m)
+        distances = [
+            UINT16_MAX if math.isnan(r) else (max_cm + 1 if r >= scan.max_range_m else cm(r))
+            for r in nearest.tolist()
+        ]
+        return mavlink.MAVLink_obstacle_distance_message(
+            scan.time_us,
+            mavlink.MAV_DISTANCE_SENSOR_LASER,
+            distances,
+            PX4_SECTOR_DEG,
+            cm(scan.min_range_m),
+            max_cm,
+            0.0,
+            0.0,
+            mavlink.MAV_FRAME_LOCAL_NED,
+        )
+
+    def distance_sensors(self) -> list[Message] | None:
+        """The ``distance-sensors`` layout: one DISTANCE_SENSOR per rangefinder of the ring
+        (``id`` and ``orientation`` 0–7: MAV_SENSOR_ROTATION_NONE, YAW_45 … YAW_315),
+        ``current_distance`` [cm] the nearest beam of the last sweep within its
+        ``horizontal_fov`` of 45°, ``max_distance`` when none returns; ``covariance``
+        UINT8_MAX (unknown), ``quaternion`` zeros (not a custom orientation),
+        ``signal_quality`` 0 (unknown). ``None`` in the other layouts."""
+        scan = self._firmware.last_scan
+        if scan is None or self.obstacle_layout != "distance-sensors":
+            return None
+        angles = np.degrees(np.asarray(scan.angles_rad, dtype=np.float64))
+        nearest = nearest_per_sector(angles, np.asarray(scan.ranges_m), RANGEFINDERS)
+        low, high = cm(scan.min_range_m), cm(scan.max_range_m)
+        time_ms = scan.time_us // 1000
+        messages = []
+        for sensor, metres in enumerate(nearest.tolist()):
+            reading = high if math.isnan(metres) or metres >= scan.max_range_m else cm(metres)
+            messages.append(
+                mavlink.MAVLink_distance_sensor_message(
+                    time_ms,
+                    low,
+                    high,
+                    reading,
+                    mavlink.MAV_DISTANCE_SENSOR_LASER,
+                    sensor,
+                    sensor,
+                    UINT8_MAX,
+                    math.radians(RANGEFINDER_FOV_DEG),
+                    0.0,
+                    [0.0, 0.0, 0.0, 0.0],
+                    0,
+                )
+            )
+        return messages
