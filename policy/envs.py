@@ -43,6 +43,9 @@ EvalFidelity = Literal["fast", "full", "sitl"]
 EVAL_FIDELITIES: tuple[EvalFidelity, ...] = (*FIDELITIES, "sitl")
 """The levels a policy is evaluated at: in process, and ``sitl``, the offboard controller
 against ``navstack sitl`` over MAVLink (:mod:`mission.sitl_eval`)."""
+PROCEDURES = ("deterministic", "authors")
+"""The evaluation procedures of :class:`policy.evaluate.EvalSettings` (here, beside the
+levels, so that the command line offers them without importing torch)."""
 
 
 class _NavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):

@@ -28,7 +28,7 @@ import torch
 from numpy.typing import NDArray
 
 from navstack.seeding import rng_stream
-from policy.envs import EVAL_FIDELITIES, EvalFidelity, Fidelity
+from policy.envs import EVAL_FIDELITIES, PROCEDURES, EvalFidelity, Fidelity
 from policy.policy_file import Policy
 from policy.stats import mean_std, wilson_interval
 from policy.tasks import PROTOCOLS, Outcome, Protocol
@@ -41,10 +41,6 @@ OUTCOME_COLOURS = {
     Outcome.TIMEOUT: "#ff7f0e",
     Outcome.FAILSAFE: "#9467bd",
 }
-
-
-PROCEDURES = ("deterministic", "authors")
-"""The evaluation procedures of :class:`EvalSettings`."""
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -72,6 +73,24 @@ def observation_names(spec: TaskSpec) -> list[str]:
         names += [f"previous_{a}" for a in spec.action_names]
         return [*names, "distance", "heading", "elevation"]
     return [*names, "distance", "heading", "speed", "yaw_rate"]
+
+
+def task_interface(spec: TaskSpec) -> dict[str, Any]:
+    """The task's interface as a policy file (:mod:`policy.policy_file`) and an exported
+    actor (:mod:`policy.onnx_export`) record it: what the actor's inputs and outputs mean."""
+    return {
+        "robot": spec.robot,
+        "protocol": spec.protocol,
+        "observation_size": spec.observation_size,
+        "observation_names": observation_names(spec),
+        "lidar_beams": spec.lidar.beams,
+        "lidar_max_range_m": spec.lidar.max_range_m,
+        "distance_normaliser_m": distance_normaliser_m(spec),
+        "action_names": list(spec.action_names),
+        "action_low": list(spec.action_low),
+        "action_high": list(spec.action_high),
+        "control_period_s": spec.control_period_s,
+    }
 
 
 def observation_bounds(spec: TaskSpec) -> tuple[NDArray[np.float32], NDArray[np.float32]]:

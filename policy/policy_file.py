@@ -17,9 +17,8 @@ A policy file (``.pt``, written with :func:`torch.save`, read with
 :func:`load_policy` checks all of it against the task as this code builds it and refuses,
 with the reason, a file that is not a policy file, is corrupt, is of another version, or
 whose interface differs (another observation layout or normalisation would make the
-actor's inputs mean something else). :func:`export_torchscript` writes the actor with its
-action scaling as a TorchScript module that maps normalised observations to actions in
-physical units, for use without navstack.
+actor's inputs mean something else). :mod:`policy.onnx_export` writes the actor as ONNX
+for a companion computer.
 """
 
 from __future__ import annotations
@@ -37,7 +36,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 from torch import Tensor, nn
 
-from policy.observation import distance_normaliser_m, observation_names
+from policy.observation import task_interface
 from policy.tasks import PROTOCOLS, TASKS, Protocol, Robot, TaskSpec, task
 from policy.td3 import Actor
 
@@ -78,23 +77,6 @@ class TrainingRecord:
     commit: str
     selection: str
     moving_average_reward: float = math.nan
-
-
-def task_interface(spec: TaskSpec) -> dict[str, Any]:
-    """The task's interface as a policy file records it (see the module docstring)."""
-    return {
-        "robot": spec.robot,
-        "protocol": spec.protocol,
-        "observation_size": spec.observation_size,
-        "observation_names": observation_names(spec),
-        "lidar_beams": spec.lidar.beams,
-        "lidar_max_range_m": spec.lidar.max_range_m,
-        "distance_normaliser_m": distance_normaliser_m(spec),
-        "action_names": list(spec.action_names),
-        "action_low": list(spec.action_low),
-        "action_high": list(spec.action_high),
-        "control_period_s": spec.control_period_s,
-    }
 
 
 @dataclass
@@ -245,24 +227,3 @@ def load_policy(
         raise fail("corrupt policy (non-finite weights)")
     actor.eval()
     return Policy(actor=actor, spec=spec, training=training, path=path)
-
-
-class _DeployedActor(nn.Module):
-    """Normalised observations → actions in physical units (scaling folded in)."""
-
-    def __init__(self, actor: Actor) -> None:
-        super().__init__()
-        self.actor = actor
-
-    def forward(self, obs: Tensor) -> Tensor:
-        return self.actor.to_env(self.actor(obs))
-
-
-def export_torchscript(policy: Policy, path: Path) -> None:
-    """Write the policy as a TorchScript module ``obs (B, obs_dim) -> action (B,
-    action_dim)`` [physical units]; load it with ``torch.jit.load`` alone."""
-    example = torch.zeros(1, policy.spec.observation_size)
-    # Tracing is exact here: the actor is a fixed chain of affine maps and activations.
-    traced = torch.jit.trace(_DeployedActor(policy.actor).eval(), example)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    traced.save(str(path))

@@ -14,7 +14,7 @@ import torch
 
 from navstack.cli import main
 from policy.evaluate import episode_seeds, evaluate_policy, write_report
-from policy.policy_file import PolicyFileError, export_torchscript, load_policy, save_policy
+from policy.policy_file import PolicyFileError, load_policy, save_policy
 from policy.tasks import AERIAL, TERRESTRIAL
 from policy.td3 import TD3
 from policy.train import CSV_FIELDS, TrainSettings, make_env, train, train_group
@@ -148,17 +148,6 @@ def test_policy_file_rejects_bad_files(tmp_path: Path) -> None:
     assert data["task"]["robot"] == "terrestrial"
 
 
-def test_torchscript_export_acts_like_the_policy(tmp_path: Path) -> None:
-    policy = load_policy(_saved_policy(tmp_path, "aerial"))
-    export_torchscript(policy, tmp_path / "actor.ts")
-    module = torch.jit.load(str(tmp_path / "actor.ts"))
-    obs = np.random.default_rng(0).uniform(-1, 1, (7, AERIAL.observation_size))
-    with torch.no_grad():
-        scripted = module(torch.from_numpy(obs.astype(np.float32))).numpy()
-    np.testing.assert_array_equal(scripted, policy.act(obs))
-    assert np.all(scripted >= AERIAL.action_low) and np.all(scripted <= AERIAL.action_high)
-
-
 def test_eval_is_reproducible_and_written(tmp_path: Path) -> None:
     policy = load_policy(_saved_policy(tmp_path))
     assert episode_seeds(0, 5) == episode_seeds(0, 5) != episode_seeds(1, 5)
@@ -192,7 +181,7 @@ def test_cli_train_eval_export(tmp_path: Path, capsys: pytest.CaptureFixture[str
                  str(tmp_path / "ev")]) == 0  # fmt: skip
     assert "success" in capsys.readouterr().out
     assert (tmp_path / "ev" / "eval.md").exists()
-    assert main(["export", "--policy", str(policy), "--out", str(tmp_path / "a.ts")]) == 0
+    assert main(["export", "--policy", str(policy), "--out", str(tmp_path / "a.onnx")]) == 0
     assert main(["eval", "--policy", str(tmp_path / "ev" / "eval.json")]) == 2
     assert "not a readable policy file" in capsys.readouterr().err
 
