@@ -13,6 +13,13 @@ Failsafes, each timed on the vehicle clock (copter action / rover action):
 - estimator unhealthy: LAND without position / HOLD;
 - geofence breach (arena box, altitude above home): GF_ACTION (HOLD);
 - battery below BAT_CRIT_THR: RTL; below BAT_EMERGEN_THR: LAND / HOLD.
+
+Crashes (:meth:`Commander.crashed`): the firmware reports motors that stopped in flight (a
+copter's crash) or a bumper that touched (a rover's); the commander says so (a CRITICAL
+STATUSTEXT "Crash detected: ..."). A crashed copter takes no further failsafe action
+(its motors are gone) and, once its land detector sees it on the ground, disarms after
+COM_DISARM_LAND whatever the mode, as PX4's auto-disarm does; a rover stands at its
+bumper and keeps its failsafes.
 """
 
 from __future__ import annotations
@@ -184,13 +191,17 @@ class LandDetector:
 
     Landed: the thrust has fallen below 30 % of hover thrust while the vertical speed
     is under 0.25 m/s, for 1 s: on the ground the velocity loop winds the thrust down,
-    in the air it never can. Airborne again once 0.5 m above where it last stood. Height
-    above home is not used: it is only as good as the estimate was when home was set.
-    A rover is always landed.
+    in the air it never can. Or, as PX4 decides when it cannot trust the vertical speed,
+    the thrust has stayed that low for 8 s (LOW_THRUST_ALONE_S): a vehicle whose motors
+    stopped falls and lies still, and the estimate shaken by the impact takes a while to
+    settle. Airborne again once 0.5 m above where it last stood. Height above home is not
+    used: it is only as good as the estimate was when home was set. A rover is always
+    landed.
     """
 
     TRIGGER_S = 1.0
     LOW_THRUST = 0.3
+    LOW_THRUST_ALONE_S = 8.0
     CLIMB_M = 0.5
 
     def __init__(self, ground_vehicle: bool) -> None:
@@ -198,6 +209,7 @@ class LandDetector:
         self.landed = True
         self._ground_z: float | None = None
         self._calm_since_us: int | None = None
+        self._low_thrust_since_us: int | None = None
 
     def update(self, nav: NavState) -> bool:
         if self._ground:
@@ -207,17 +219,31 @@ class LandDetector:
             if self._ground_z is None or nav.thrust_ratio < self.LOW_THRUST:
                 self._ground_z = z  # follow the estimate while standing
             self.landed = self._ground_z - z < self.CLIMB_M
-            self._calm_since_us = None
+            self._calm_since_us = self._low_thrust_since_us = None
             return self.landed
-        calm = nav.thrust_ratio < self.LOW_THRUST and abs(nav.velocity_ned[2]) < 0.25
-        if not calm:
-            self._calm_since_us = None
-        elif self._calm_since_us is None:
-            self._calm_since_us = nav.time_us
-        elif nav.time_us - self._calm_since_us >= self.TRIGGER_S * 1e6:
+        low_thrust = nav.thrust_ratio < self.LOW_THRUST
+        calm = low_thrust and abs(nav.velocity_ned[2]) < 0.25
+        self._calm_since_us = _since(self._calm_since_us, calm, nav.time_us)
+        self._low_thrust_since_us = _since(self._low_thrust_since_us, low_thrust, nav.time_us)
+        calm_long = (
+            self._calm_since_us is not None
+            and nav.time_us - self._calm_since_us >= self.TRIGGER_S * 1e6
+        )
+        low_long = (
+            self._low_thrust_since_us is not None
+            and nav.time_us - self._low_thrust_since_us >= self.LOW_THRUST_ALONE_S * 1e6
+        )
+        if calm_long or low_long:
             self.landed = True
             self._ground_z = z
         return self.landed
+
+
+def _since(start_us: int | None, holds: bool, now_us: int) -> int | None:
+    """When a condition that holds now began (``None`` while it does not hold)."""
+    if not holds:
+        return None
+    return now_us if start_us is None else start_us
 
 
 def _speed_refusal(speed_mps: float | None) -> CommandResult | None:
@@ -269,6 +295,9 @@ class Commander:
         self._battery_stage = 0
         self._mission_current = 0
         self._took_off = False
+        self.crash: str | None = None
+        """What crashed the vehicle since it was armed (:meth:`crashed`), ``None`` if
+        nothing did."""
 
     # ------------------------------------------------------------------ state
 
@@ -348,12 +377,24 @@ class Commander:
         self._landed_since_us = None
         self.home_ned = self._nav.position_ned.copy()
         self.failsafe = None
+        self.crash = None
         self._battery_stage = 0
         self._fence_breached = False
         self._delayed_action = None
         self._enter(self.mode, announce=False)
         self._say(Severity.INFO, "Armed")
         return CommandResult.ok()
+
+    def crashed(self, what: str) -> None:
+        """The firmware's report of a crash (``what``: how it knows, e.g. "the motors
+        stopped in flight"): said once per arming (module docstring). Ignored while
+        disarmed."""
+        if not self.armed or self.crash is not None:
+            return
+        self.crash = what
+        self.failsafe = None
+        self._delayed_action = None
+        self._say(Severity.CRITICAL, f"Crash detected: {what}")
 
     def disarm(self, force: bool = False) -> CommandResult:
         """Disarm; in the air only when forced (PX4's kill)."""
@@ -541,7 +582,7 @@ class Commander:
     def _check_failsafes(self, nav: NavState) -> None:
         p = self.params
         active = self.armed and not (self.landed and not self._ground and self._is_idle())
-        if not active:
+        if not active or (self.crash is not None and not self._ground):
             return
         # Position: estimator health first, then a lasting loss of GPS-aided position.
         if not nav.estimator_healthy:
@@ -613,7 +654,7 @@ class Commander:
         p = self.params
         if self._ground or not self.armed:
             return
-        if not self.landed or not self._is_idle():
+        if not self.landed or not (self._is_idle() or self.crash is not None):
             self._landed_since_us = None
             return
         if self._landed_since_us is None:
@@ -621,7 +662,10 @@ class Commander:
         took_off = self._took_off
         delay = p.disarm_after_land_s if took_off else p.disarm_preflight_s
         if delay > 0 and nav.time_us - self._landed_since_us >= delay * 1e6:
-            self._disarm("Disarmed after landing" if took_off else "Disarmed: no takeoff")
+            if self.crash is not None:
+                self._disarm("Disarmed after the crash: on the ground")
+            else:
+                self._disarm("Disarmed after landing" if took_off else "Disarmed: no takeoff")
 
     # ------------------------------------------------------------------ the step
 

@@ -469,7 +469,7 @@ class OffboardController:
             last_position = here
             view = self._obstacle_view()
             elapsed = (link.time_boot_ms - start_ms) / 1e3
-            if self.crash is not None:
+            if self.crash is not None and (self.aerial or spec.contact_ends_episode):
                 self._command(STOP)
                 return GoalResult(goal, "crash", elapsed, path, min_lidar, self.crash)
             if view.unknown_fraction > self.settings.max_unknown_fov:

@@ -288,7 +288,6 @@ class SitlServer:
         self.streams.register("MISSION_CURRENT", self.missions.mission_current_message)
         self.received = 0
         self.refused_setpoints = 0
-        self._collision_reported = False
 
     # ------------------------------------------------------------------ services
 
@@ -299,7 +298,6 @@ class SitlServer:
             self.vehicle.reset_episode(start, request.yaw, request.seed)
         except ValueError as exc:
             return CommandResult.refuse(str(exc))
-        self._collision_reported = False
         return CommandResult.ok()
 
     def handle(self, message: Message) -> list[Message]:
@@ -332,9 +330,6 @@ class SitlServer:
         outgoing = self.params.poll() + self.missions.poll() + self.missions.progress()
         for event in self.vehicle.firmware.commander.take_events():
             outgoing += statustext(int(event.severity), event.text)
-        if self.vehicle.airframe.collided and not self._collision_reported:
-            self._collision_reported = True
-            outgoing += statustext(mavlink.MAV_SEVERITY_CRITICAL, "Collision with the world")
         outgoing += self.streams.poll(self.vehicle.clock.now_us)
         if outgoing:
             self._broadcast(outgoing)

@@ -84,7 +84,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.constants import STANDARD_GRAVITY_MPS2
-from autopilot.estimation.aid_sources import fake_position, gps, mag
+from autopilot.estimation.aid_sources import fake_position, gps, mag, zero_velocity
 from autopilot.estimation.aid_sources.baro import fuse_height
 from autopilot.estimation.copter_states import (
     ACCEL_BIAS,
@@ -270,6 +270,10 @@ class CopterEkf(DelayedHorizonFilter[CopterEkfParams, Interval, CopterOutputPred
     Args:
         params: filter parameters; PX4 defaults when omitted.
         origin: geodetic origin of the local NED frame the GPS is converted into.
+
+    Attributes:
+        at_rest: the vehicle lies still on the ground: zero velocity is fused
+            (:mod:`~autopilot.estimation.aid_sources.zero_velocity`); the firmware sets it.
     """
 
     _n_states = N_STATES
@@ -298,6 +302,7 @@ class CopterEkf(DelayedHorizonFilter[CopterEkfParams, Interval, CopterOutputPred
         self._mag_rows = mag.field_frame_rows(self._field_ned)
         # Alignment (before initialisation): accelerometer and gyro sums.
         self._rest = RestAverage(6)
+        self.at_rest = False
         self._latest_baro_m: float | None = None
 
     # --- public interface ---------------------------------------------------------------
@@ -541,6 +546,8 @@ class CopterEkf(DelayedHorizonFilter[CopterEkfParams, Interval, CopterOutputPred
         self._const_pos = not gps_aided
         self._fake_position = state.position[:2]
         self._last_fake_us = t
+        self.at_rest = False
+        self._last_zero_velocity_us = t
         self._accel_error_until_us: int | None = None
         self._start_horizon(
             t,
@@ -647,6 +654,7 @@ class CopterEkf(DelayedHorizonFilter[CopterEkfParams, Interval, CopterOutputPred
 
     def _fuse_generated(self, t: int) -> None:
         fake_position.fuse_when_due(self, t)
+        zero_velocity.fuse_when_due(self, t)
 
     def _apply_correction(self) -> None:
         """Inject the fused error estimate into the nominal state and zero it."""

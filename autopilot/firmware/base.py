@@ -137,9 +137,13 @@ class Firmware(ABC, Generic[EstimatorT, CommandsT]):
         self.power_on()
 
     def kill(self) -> None:
-        """Stop the motors until the next power-on, as PX4's kill switch does: the
-        controllers rest and the commands are zero; the commander goes on as it was."""
+        """Stop the motors until the next power-on (a crash broke them): the controllers
+        rest and the commands are zero. Stopped in flight, the commander is told of a crash
+        (:meth:`autopilot.commander.Commander.crashed`); the land detector sees the thrust
+        that is really there, none."""
         self.killed = True
+        if not self.commander.landed:
+            self.commander.crashed("the motors stopped in flight")
 
     @abstractmethod
     def _new_estimator(self) -> EstimatorT:

@@ -3,7 +3,9 @@
 Beyond the shell (:mod:`autopilot.firmware.base`) the copter fuses its barometer as the
 sensors hub publishes it, corrects the gyro for the estimated bias before the rate loop
 (PX4's ``vehicle_angular_velocity``), idles its motors at :data:`IDLE_THROTTLE` while armed
-on the ground, and tells the land detector its collective thrust over hover thrust.
+on the ground, and tells the land detector its collective thrust over hover thrust (none
+once its motors have stopped). A crashed copter on the ground is at rest: its estimator
+fuses zero velocity (:mod:`autopilot.estimation.aid_sources.zero_velocity`).
 """
 
 from __future__ import annotations
@@ -61,6 +63,8 @@ class CopterFirmware(Firmware[CopterEkf, MotorCommands]):
             self.ekf.fuse_baro(mean)
 
     def _commands(self, intent: ActuatorIntent, imu: ImuSample, dt: float) -> MotorCommands:
+        # A crashed copter lying on the ground is at rest: the estimator fuses zero velocity.
+        self.ekf.at_rest = self.killed and self.commander.landed
         controller = self.controller
         if not intent.armed or intent.setpoint is None:
             controller.reset()
@@ -86,8 +90,8 @@ class CopterFirmware(Firmware[CopterEkf, MotorCommands]):
         return sum(commands.throttle.tolist()) / 4
 
     def _thrust_ratio(self, intent: ActuatorIntent) -> float:
-        """0 while disarmed or idle."""
-        if not intent.armed or intent.idle:
+        """0 while disarmed, idle or with the motors stopped (:meth:`kill`)."""
+        if not intent.armed or intent.idle or self.killed:
             return 0.0
         position = self.controller.position
         thrust = math.sqrt(sum(t * t for t in position.thrust_setpoint_ned))

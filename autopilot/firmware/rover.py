@@ -1,7 +1,8 @@
 """The differential-drive rover firmware: RoverEkf, guidance and speed control, wheel
 commands out.
 
-Beyond the shell (:mod:`autopilot.firmware.base`) the rover fuses its wheel encoders, and
+Beyond the shell (:mod:`autopilot.firmware.base`) the rover fuses its wheel encoders,
+reports its bumper's contact as a crash (:meth:`RoverFirmware.on_bumper`), and
 turns each trajectory setpoint into a speed and heading (:func:`rover_guidance`, at the
 automatic modes' travel speed; an offboard position at RD_MISS_SPD_DEF) for its speed and
 yaw-rate controller, which reads the signed speed along the heading and the bias-corrected
@@ -66,6 +67,11 @@ class RoverFirmware(Firmware[RoverEkf, WheelCommands]):
     def on_wheels(self, sample: WheelEncoderSample) -> None:
         """A wheel encoder reading: fused as it arrives."""
         self.ekf.fuse_wheels(sample)
+
+    def on_bumper(self, pressed: bool) -> None:
+        """The bumper switch changed: a press is a crash the commander reports."""
+        if pressed:
+            self.commander.crashed("bumper contact")
 
     def _commands(self, intent: ActuatorIntent, imu: ImuSample, dt: float) -> WheelCommands:
         controller = self.controller

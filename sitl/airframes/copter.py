@@ -3,8 +3,8 @@ and LIDAR, a pack drained by the rotors' power, and crashes.
 
 Collision: a copter whose body (:data:`COPTER_BODY_RADIUS_M` around its centre, in plan
 view, as the aerial obstacles are full height) touches an obstacle or wall has crashed: its
-motors stop for good (the firmware's outputs are killed), it drops, and
-:attr:`~sitl.airframes.base.Airframe.collided_at_us` records when.
+motors stop for good (the firmware's outputs are killed, and the firmware reports the
+crash), it drops, and :attr:`~sitl.airframes.base.Airframe.collided_at_us` records when.
 """
 
 from __future__ import annotations

@@ -3,7 +3,8 @@ encoders and LIDAR, a pack at its idle draw, and a bumper.
 
 Collision: the rover's bumper (the model's contact) stops it where its footprint would
 touch an obstacle or wall; :attr:`~sitl.airframes.base.Airframe.collided_at_us` records
-when it first did. The wheels stay commanded: it drives on when sent away.
+when it first did, and the firmware hears the bumper switch (``on_bumper``), which it
+reports as a crash. The wheels stay commanded: it drives on when sent away.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ class RoverOnboardFirmware(OnboardFirmware, Protocol):
     """What a rover's firmware takes besides every airframe's samples, and gives."""
 
     def on_wheels(self, sample: WheelEncoderSample) -> None: ...
+
+    def on_bumper(self, pressed: bool) -> None: ...
 
     def control(self, imu: ImuSample) -> WheelCommands: ...
 
@@ -62,6 +65,7 @@ class RoverAirframe(Airframe[RoverOnboardFirmware]):
 
     def _power_on_odometry(self, seed: int) -> None:
         self.wheels = WheelEncoders(self.config.sensors.wheels, rng_stream(seed, "wheels"))
+        self._bumper_pressed = False
 
     def _poll_odometry(self, truth: TruthSample) -> int:
         left, right = self.physics.wheel_angles_rad
@@ -78,4 +82,9 @@ class RoverAirframe(Airframe[RoverOnboardFirmware]):
         return 0.0
 
     def _actuate(self, imu: ImuSample) -> None:
+        # The bumper switch, read at the control rate: the firmware hears each change.
+        pressed = self.physics.in_contact
+        if pressed is not self._bumper_pressed:
+            self._bumper_pressed = pressed
+            self.firmware.on_bumper(pressed)
         self.physics.set_wheel_commands(self.firmware.control(imu))

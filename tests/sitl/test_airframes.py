@@ -49,6 +49,9 @@ class Recorder:
     def on_wheels(self, sample: WheelEncoderSample) -> None:
         self.calls.append(("wheels", sample.time_us))
 
+    def on_bumper(self, pressed: bool) -> None:
+        self.calls.append(("bumper", int(pressed)))
+
     def on_scan(self, scan: LidarScan) -> None:
         self.calls.append(("scan", scan.time_us))
 
