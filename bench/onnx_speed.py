@@ -35,7 +35,7 @@ def _observations(robot: str, count: int) -> list[np.ndarray]:
     policy = load_policy(bundled_policy(robot))
     env = make_env(policy.spec)
     obs, _ = env.reset(seed=0)
-    seen = []
+    seen: list[np.ndarray] = []
     while len(seen) < count:
         seen.append(obs.astype(np.float32))
         obs, _, terminated, truncated, _ = env.step(policy.act(obs))

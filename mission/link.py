@@ -30,6 +30,9 @@ COMPANION_SYSID = 245
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 
 TIMESTAMPED = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYSTEM_TIME"})
+REORDER_WINDOW_MS = 10_000
+"""A timestamped message up to this much older than the one kept arrived out of order and
+is not kept [ms of vehicle time]; one older still is the vehicle's clock starting again."""
 
 
 class LinkError(RuntimeError):
@@ -124,9 +127,13 @@ class VehicleLink:
         if msg.get_srcSystem() != self.sysid:
             return False
         self.last_heard_s = time.monotonic()
-        self.last[kind] = msg
         if kind in TIMESTAMPED:
-            self.time_boot_ms = max(self.time_boot_ms, int(msg.time_boot_ms))
+            stamp = int(msg.time_boot_ms)
+            kept = self.last.get(kind)
+            if kept is not None and REORDER_WINDOW_MS > int(kept.time_boot_ms) - stamp > 0:
+                return True  # overtaken on the way (a link that reorders): keep the newer
+            self.time_boot_ms = max(self.time_boot_ms, stamp)
+        self.last[kind] = msg
         if kind == "STATUSTEXT":
             self.texts.append(str(msg.text))
         elif kind == "COMMAND_ACK":

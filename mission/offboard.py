@@ -314,18 +314,19 @@ class OffboardController:
     def fly_episode(self, goal: Array, report: FlightReport) -> GoalResult:
         """One evaluation episode (SITL fidelity): arm, take off, OFFBOARD, and the policy
         to ``goal`` within the task's step limit, without landing (the next episode reset
-        puts the vehicle back). A refusal or failsafe is the outcome ``"failsafe"``; the
-        path flown goes into ``report``."""
+        puts the vehicle back). A refusal, a failsafe or a command the vehicle never
+        answered is the outcome ``"failsafe"``; the path flown goes into ``report``."""
         start_ms = self.link.time_boot_ms
         self.obstacles.clear()
         self.crash = None
         try:
             self._prepare()
             return self._fly_to(np.asarray(goal, dtype=np.float64), report)
-        except FlightAbortError as abort:
-            self.say(f"episode aborted: {abort.reason}")
+        except (FlightAbortError, LinkError) as abort:
+            reason = abort.reason if isinstance(abort, FlightAbortError) else str(abort)
+            self.say(f"episode aborted: {reason}")
             elapsed = (self.link.time_boot_ms - start_ms) / 1e3
-            return GoalResult(np.asarray(goal), "failsafe", elapsed, 0.0, math.nan, abort.reason)
+            return GoalResult(np.asarray(goal), "failsafe", elapsed, 0.0, math.nan, reason)
 
     def _prepare(self) -> None:
         link, s = self.link, self.settings

@@ -23,9 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from mission.impairment import ImpairedLink, Impairment
 from mission.link import VehicleLink, mavlink
 from mission.offboard import ControllerSettings, FlightReport, OffboardController
-from mission.sitl_process import running_sitl
+from mission.sitl_process import free_udp_port, running_sitl
 from policy.evaluate import EpisodeRecord, EvalReport, episode_layout, episode_seeds, summarise
 from policy.policy_file import Policy
 from policy.tasks import Outcome
@@ -39,6 +40,7 @@ OUTCOMES = {
     "timeout": Outcome.TIMEOUT,
     "failsafe": Outcome.FAILSAFE,
 }
+RESET_RETRIES = 20
 MAX_SEED = 2**24
 """The reset command's seed travels in a float32 (exact up to 2^24)."""
 
@@ -52,9 +54,12 @@ def evaluate_in_sitl(
     speedup: float = 10.0,
     say: Any = print,
     obstacle_layout: str = "task",
+    impairment: Impairment | None = None,
 ) -> tuple[EvalReport, list[EpisodeRecord]]:
     """Fly the fixed episodes in one SITL (module docstring); the SITL reports obstacles
-    in ``obstacle_layout`` (``navstack sitl --obstacle-layout``)."""
+    in ``obstacle_layout`` (``navstack sitl --obstacle-layout``), and with ``impairment``
+    its offboard link runs through :class:`mission.impairment.ImpairedLink` (in vehicle
+    time: scaled by ``speedup``)."""
     spec = policy.spec
     arena = load_world(world)
     vehicle = spec.vehicle.value
@@ -62,8 +67,17 @@ def evaluate_in_sitl(
     records: list[EpisodeRecord] = []
     # The protocol's LIDAR on the vehicle, reported in the layout asked for.
     extra = ("--protocol", spec.protocol, "--obstacle-layout", obstacle_layout)
-    with running_sitl(work_dir, vehicle, world, speedup=f"{speedup:g}", extra=extra) as sitl:
-        link = VehicleLink(sitl.offboard_url)
+    proxy = None
+    if impairment is not None:
+        controller_port = free_udp_port()
+        proxy = ImpairedLink(controller_port, impairment.at_speedup(speedup))
+    offboard_port = None if proxy is None else proxy.port
+    with running_sitl(
+        work_dir, vehicle, world, speedup=f"{speedup:g}", offboard_port=offboard_port,
+        extra=extra,
+    ) as sitl:  # fmt: skip
+        url = sitl.offboard_url if proxy is None else f"udpin:127.0.0.1:{controller_port}"
+        link = VehicleLink(url)
         try:
             link.wait_heartbeat(30.0)
             for i, episode_seed in enumerate(seeds, start=1):
@@ -94,13 +108,18 @@ def evaluate_in_sitl(
                 say(f"episode {i}/{episodes}: {result.outcome} in {result.time_s:.1f} s{why}")
         finally:
             link.close()
+            if proxy is not None:
+                proxy.close()
     return summarise(policy, world, "sitl", seed, records), records
 
 
 def _reset(link: VehicleLink, start: np.ndarray, yaw: float, seed: int) -> None:
     """Put the vehicle at the episode's start, disarmed, and wait until it is ready."""
+    # Many tries: the harness's own command must get through a lossy link.
     ack = link.command(
-        NAVSTACK_CMD_EPISODE_RESET, (float(start[0]), float(start[1]), 0.0, yaw, float(seed))
+        NAVSTACK_CMD_EPISODE_RESET,
+        (float(start[0]), float(start[1]), 0.0, yaw, float(seed)),
+        retries=RESET_RETRIES,
     )
     if not ack.accepted:
         raise RuntimeError(f"episode reset refused ({ack.result_name}): {link.texts[-1:]}")

@@ -6,11 +6,9 @@ from __future__ import annotations
 
 import math
 import signal
-import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +16,8 @@ import pytest
 
 from autopilot.modes import FlightMode
 from mission.bundled import bundled_policy
-from mission.link import Message, VehicleLink, flight_mode
+from mission.impairment import ImpairedLink, Impairment
+from mission.link import Message, VehicleLink, flight_mode, mavlink
 from mission.offboard import EXIT_INTERRUPTED, EXIT_OK, ControllerSettings, OffboardController
 from mission.sitl_process import free_udp_port, running_sitl
 from policy.policy_file import load_policy
@@ -26,71 +25,55 @@ from policy.policy_file import load_policy
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 
 
-class CuttableRelay:
-    """A UDP relay between the SITL's offboard link and the controller that can drop
-    everything, both ways, for a while (a radio out of range)."""
+def setpoints_to_vehicle(proxy: ImpairedLink) -> list[Message]:
+    """Every SET_POSITION_TARGET_LOCAL_NED the proxy delivers to the vehicle, as it goes."""
+    codec = mavlink.MAVLink(None)
+    codec.robust_parsing = True
+    seen: list[Message] = []
 
-    def __init__(self, controller_port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.port: int = self.sock.getsockname()[1]
-        self.controller = ("127.0.0.1", controller_port)
-        self.vehicle: tuple[str, int] | None = None
-        self.silent_until = 0.0
-        self.dropped = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+    def note(data: bytes, to_vehicle: bool) -> None:
+        if to_vehicle:
+            for msg in codec.parse_buffer(data) or []:
+                if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                    seen.append(msg)
 
-    def cut(self, seconds: float) -> None:
-        self.silent_until = time.monotonic() + seconds
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, sender = self.sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            to_vehicle = sender == self.controller
-            if not to_vehicle:
-                self.vehicle = sender
-            if time.monotonic() < self.silent_until:
-                self.dropped += 1
-                continue
-            destination = self.vehicle if to_vehicle else self.controller
-            if destination is not None:
-                self.sock.sendto(data, destination)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.sock.close()
+    proxy.listeners.append(note)
+    return seen
 
 
 def test_rover_rides_out_a_lost_link(tmp_path: Path) -> None:
+    """The radio goes quiet for 2.5 s mid-goal: the vehicle holds on its own, the controller
+    takes OFFBOARD back and reaches the goal; the setpoint it was streaming before the
+    outage is never sent again (it comes from an observation 5 s old): what goes first
+    after the outage is a stop."""
     policy = load_policy(bundled_policy("terrestrial"))
     controller_port = free_udp_port()
-    relay = CuttableRelay(controller_port)
+    proxy = ImpairedLink(controller_port, Impairment())
+    setpoints = setpoints_to_vehicle(proxy)
     modes: list[FlightMode | None] = []
     outage_s = 2.5
+    cut_at: list[int] = []
     try:
         with running_sitl(
             tmp_path,
             "rover",
             "terrestrial-train",
             speedup="2",
-            offboard_port=relay.port,
+            offboard_port=proxy.port,
             extra=["--start=-1.8,-1.8"],
         ) as sitl:
             link = VehicleLink(f"udpin:127.0.0.1:{controller_port}")
+
+            def cut() -> None:
+                cut_at.append(len(setpoints))
+                proxy.cut(outage_s)
 
             def watch(msg: Message) -> None:
                 if msg.get_type() == "HEARTBEAT":
                     mode = flight_mode(msg)
                     if mode is FlightMode.OFFBOARD and FlightMode.OFFBOARD not in modes:
                         # One second of driving, then the radio goes quiet.
-                        threading.Timer(1.0, relay.cut, (outage_s,)).start()
+                        threading.Timer(1.0, cut).start()
                     if not modes or modes[-1] is not mode:
                         modes.append(mode)
 
@@ -105,8 +88,9 @@ def test_rover_rides_out_a_lost_link(tmp_path: Path) -> None:
                 link.close()
             assert sitl.process.poll() is None
     finally:
-        relay.close()
-    assert relay.dropped > 0
+        proxy.close()
+    # Hearing nothing, the controller (paced on the vehicle's clock) sent nothing to lose.
+    assert proxy.to_controller.lost > 0 and proxy.to_vehicle.lost == 0
     assert report.exit_code == EXIT_OK, (report.reason, said)
     assert report.goals[0].outcome == "reached"
     assert any(line.startswith("link lost") for line in said), said
@@ -117,6 +101,10 @@ def test_rover_rides_out_a_lost_link(tmp_path: Path) -> None:
     after = modes[first + 1 :]
     assert after and after[0] is not FlightMode.OFFBOARD, modes
     assert FlightMode.OFFBOARD in after, modes
+    # Driving before the cut; the first setpoint through after it is a stop.
+    before, resumed = setpoints[: cut_at[0]], setpoints[cut_at[0] :]
+    assert before and max(abs(m.vx) for m in before) > 0.05
+    assert resumed[0].vx == 0.0 and resumed[0].yaw_rate == 0.0, resumed[0]
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
