@@ -95,6 +95,9 @@ class VehicleLink:
         self.last_heard_s = time.monotonic()
         self._acks: list[CommandAck] = []
         self.listeners: list[Callable[[Message], None]] = []
+        self.keep_alive: Callable[[], object] | None = None
+        """Called at every pump, whatever waits (a command's acknowledgement included): an
+        offboard controller keeps its setpoint stream going through it."""
 
     def close(self) -> None:
         self.conn.close()
@@ -110,6 +113,8 @@ class VehicleLink:
             if msg is None:
                 remaining = deadline - time.monotonic()
                 if count or remaining <= 0:
+                    if self.keep_alive is not None:
+                        self.keep_alive()
                     return count
                 self.conn.select(min(0.01, remaining))
                 continue

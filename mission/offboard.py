@@ -263,9 +263,11 @@ class OffboardController:
         link.listeners.append(self._hear)
 
     def close(self) -> None:
-        """Stop listening on the link (a link that outlives the controller)."""
+        """Stop listening and streaming on the link (a link that outlives the controller)."""
         if self._hear in self.link.listeners:
             self.link.listeners.remove(self._hear)
+        if self.link.keep_alive == self._keep_streaming:
+            self.link.keep_alive = None
 
     def _hear(self, msg: Message) -> None:
         """File obstacle readings and crash reports as they arrive."""
@@ -411,16 +413,19 @@ class OffboardController:
     def _enter_offboard(self) -> None:
         link = self.link
         self._setpoint, self._setpoint_ms = STOP, link.time_boot_ms
+        # From now on the stream goes on whatever the controller waits for: a command
+        # whose acknowledgement a lossy link delays must not starve it (COM_OF_LOSS_T).
+        link.keep_alive = self._keep_streaming
         start_ms = link.time_boot_ms
         link.wait(
-            lambda: self._keep_streaming() and link.time_boot_ms - start_ms >= PRESTREAM_S * 1e3,
+            lambda: link.time_boot_ms - start_ms >= PRESTREAM_S * 1e3,
             10.0,
             "the setpoint pre-stream",
         )
         ack = link.set_mode(FlightMode.OFFBOARD)
         if not ack.accepted:
             raise FlightAbortError(EXIT_REFUSED, f"OFFBOARD refused ({ack.result_name})")
-        link.wait(lambda: self._keep_streaming() and link.mode is FlightMode.OFFBOARD, 5.0,
+        link.wait(lambda: link.mode is FlightMode.OFFBOARD, 5.0,
                   "OFFBOARD mode")  # fmt: skip
         self.say("in OFFBOARD")
 
@@ -431,18 +436,18 @@ class OffboardController:
         self._sent_ms = -1_000_000
         self._keep_streaming()
 
-    def _keep_streaming(self) -> bool:
+    def _keep_streaming(self) -> None:
         """Re-send the current setpoint when due, stamped with the vehicle time it was
         computed at; one older than ``setpoint_max_age_s`` is not re-sent but replaced by
-        a stop (zero velocity) computed now. Always true (for use in waits)."""
+        a stop (zero velocity) computed now. The link calls it at every pump once OFFBOARD
+        is asked for (:attr:`mission.link.VehicleLink.keep_alive`)."""
         now = self.link.time_boot_ms
         if now - self._sent_ms < RESEND_S * 1e3:
-            return True
+            return
         if now - self._setpoint_ms > self.settings.setpoint_max_age_s * 1e3:
             self._setpoint, self._setpoint_ms = STOP, now
         self.link.send_body_velocity(*self._setpoint, time_boot_ms=self._setpoint_ms)
         self._sent_ms = now
-        return True
 
     def _fly_to(self, goal: Array, report: FlightReport) -> GoalResult:
         # Everything allocated so far (torch, the policy, earlier goals' records) leaves
@@ -458,7 +463,6 @@ class OffboardController:
         last_position: Array | None = None
         while True:
             self._pump_or_reconnect()
-            self._keep_streaming()
             if link.time_boot_ms < next_action_ms:
                 continue
             next_action_ms += period_ms
@@ -526,7 +530,7 @@ class OffboardController:
         # The heartbeat from before the outage says nothing about the mode now: the
         # vehicle's failsafe may have left OFFBOARD meanwhile.
         link.last.pop("HEARTBEAT", None)
-        link.wait(lambda: self._keep_streaming() and "HEARTBEAT" in link.last, s.reconnect_s,
+        link.wait(lambda: "HEARTBEAT" in link.last, s.reconnect_s,
                   "a heartbeat after the outage")  # fmt: skip
         if link.mode is FlightMode.OFFBOARD:
             self.say("link back; still in OFFBOARD")

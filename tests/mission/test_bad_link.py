@@ -108,8 +108,10 @@ def _check(exit_code: int, ages: list[float], proxy: ImpairedLink) -> None:
     # The stamp is the vehicle time of the observation behind the setpoint: it is never
     # re-sent past SETPOINT_MAX_AGE_S; the proxy sees the vehicle's time up to one trip of
     # delay and jitter (in vehicle time) ahead of the controller.
+    # (A flight the link ended before OFFBOARD, safely, streamed none.)
     trip_s = (BAD.delay_s + BAD.jitter_s + BAD.reorder_s) + 0.1
-    assert ages and max(ages) <= SETPOINT_MAX_AGE_S + trip_s, max(ages)
+    assert ages or exit_code != EXIT_OK
+    assert max(ages, default=0.0) <= SETPOINT_MAX_AGE_S + trip_s, max(ages)
 
 
 def test_rover_over_a_bad_link(tmp_path: Path) -> None:
