@@ -38,6 +38,7 @@ def main() -> None:
     parser.add_argument("--robots", default="terrestrial,aerial")
     parser.add_argument("--seed", type=int, default=0, help="seeds the link's draws")
     args = parser.parse_args()
+    stops: list[str] = []
     print(f"{args.episodes} episodes per cell, SITL at {args.speedup:g}x, jitter = delay / 5")
     print()
     print("| policy | world | delay [ms] | loss | success | collisions | time-outs "
@@ -52,10 +53,16 @@ def main() -> None:
                     delay_s=delay_ms / 1e3, jitter_s=delay_ms / 5e3, loss=loss, seed=args.seed
                 )
                 start = time.monotonic()
+                cell = f"{robot}, {delay_ms} ms, {loss:.0%}"
+
+                def note(line: str, cell: str = cell) -> None:
+                    if ": failsafe in" in line:
+                        stops.append(f"{cell}: {line.split(': ', 1)[1]}")
+
                 with tempfile.TemporaryDirectory() as work:
                     report, _ = evaluate_in_sitl(
                         policy, world, args.episodes, 0, Path(work), speedup=args.speedup,
-                        say=lambda _: None, impairment=link,
+                        say=note, impairment=link,
                     )  # fmt: skip
                 print(
                     f"| `{robot}.pt` | `{world}` | {delay_ms} | {loss:.0%} "
@@ -64,6 +71,11 @@ def main() -> None:
                     f"| {time.monotonic() - start:.0f} |",
                     flush=True,
                 )
+
+    print()
+    print("Safe stops, why:")
+    for stop in stops:
+        print(f"- {stop}")
 
 
 if __name__ == "__main__":
