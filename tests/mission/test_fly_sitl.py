@@ -62,3 +62,24 @@ def test_sitl_evaluation_is_the_fixed_episodes(tmp_path: Path) -> None:
     assert report.episodes == 3 and report.fidelity == "sitl"
     assert [r.seed for r in records] == episode_seeds(0, 3)
     assert all(len(r.path_ned) >= 1 for r in records)
+
+
+@pytest.mark.parametrize("layout", ["px4-72", "distance-sensors"])
+@pytest.mark.parametrize(
+    ("robot", "world"), [("terrestrial", "terrestrial-train"), ("aerial", "aerial-unknown")]
+)
+def test_the_bundled_policies_fly_any_obstacle_layout(
+    tmp_path: Path, layout: str, robot: str, world: str
+) -> None:
+    """The SITL's other obstacle layouts (PX4's 72 north-aligned sectors, a ring of eight
+    rangefinders) read through the obstacle map: the bundled policies succeed as with the
+    task's own layout (the `task` layout: the scenarios and the evaluation above). Today's
+    SITL success in these worlds is 96 % and 92 % (mission/policies/README.md): at least 2
+    of 4 has a chance under 0.3 % of failing at those rates."""
+    policy = load_policy(bundled_policy(robot))
+    report, _ = evaluate_in_sitl(
+        policy, world, episodes=4, seed=0, work_dir=tmp_path, say=lambda _: None,
+        obstacle_layout=layout,
+    )  # fmt: skip
+    assert report.successes >= 2, report.summary_line()
+    assert report.failsafes == 0, report.summary_line()
