@@ -93,6 +93,14 @@ def task_interface(spec: TaskSpec) -> dict[str, Any]:
     }
 
 
+def interface_differences(interface: dict[str, Any], spec: TaskSpec) -> str:
+    """How a recorded task interface differs from the task's as this code builds it
+    (``key: file …, here …`` for each key that differs), ``""`` when it does not."""
+    expected = task_interface(spec)
+    differing = sorted(k for k in expected if interface.get(k) != expected[k])
+    return "; ".join(f"{k}: file {interface.get(k)!r}, here {expected[k]!r}" for k in differing)
+
+
 def observation_bounds(spec: TaskSpec) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """(low, high) of each observation component: [−1, 1] for the normalised layouts;
     the raw layouts' own ranges, distances up to the training arena's diagonal

@@ -19,7 +19,7 @@ import numpy as np
 import onnxruntime
 from numpy.typing import ArrayLike, NDArray
 
-from policy.observation import task_interface
+from policy.observation import interface_differences
 from policy.tasks import PROTOCOLS, TASKS, TaskSpec, task
 
 FORMAT = "navstack-onnx-policy"
@@ -90,13 +90,9 @@ def load_onnx_policy(path: Path | str) -> OnnxPolicy:
     if robot not in TASKS or protocol not in PROTOCOLS:
         raise fail(f"unknown robot {robot!r} or protocol {protocol!r}")
     spec = task(robot, protocol)
-    expected = task_interface(spec)
-    differing = sorted(k for k in expected if interface.get(k) != expected[k])
-    if differing:
-        details = "; ".join(
-            f"{k}: file {interface.get(k)!r}, here {expected[k]!r}" for k in differing
-        )
-        raise fail(f"exported for another task interface ({details})")
+    differences = interface_differences(interface, spec)
+    if differences:
+        raise fail(f"exported for another task interface ({differences})")
     inputs, outputs = session.get_inputs(), session.get_outputs()
     shapes = (
         [(i.name, i.shape[-1]) for i in inputs],

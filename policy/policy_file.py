@@ -36,7 +36,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 from torch import Tensor, nn
 
-from policy.observation import task_interface
+from policy.observation import interface_differences, task_interface
 from policy.tasks import PROTOCOLS, TASKS, Protocol, Robot, TaskSpec, task
 from policy.td3 import Actor
 
@@ -202,13 +202,9 @@ def load_policy(
             f"trained for the {saved_protocol!r} protocol, not {protocol!r}: its observations "
             "and actions mean something else there"
         )
-    expected = task_interface(spec)
-    differing = sorted(k for k in expected if interface.get(k) != expected[k])
-    if differing:
-        details = "; ".join(
-            f"{k}: file {interface.get(k)!r}, here {expected[k]!r}" for k in differing
-        )
-        raise fail(f"trained for another task interface ({details})")
+    differences = interface_differences(interface, spec)
+    if differences:
+        raise fail(f"trained for another task interface ({differences})")
     try:
         actor = Actor.from_state_dict(data["actor"])
         training = TrainingRecord(**data["training"])
