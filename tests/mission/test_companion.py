@@ -69,8 +69,8 @@ class SerialBridge:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            readable, _, _ = select.select([self.sock, self.master], [], [], 0.05)
-            if self.sock in readable:
+            readable, _, _ = select.select([self.sock.fileno(), self.master], [], [], 0.05)
+            if self.sock.fileno() in readable:
                 data, self.vehicle = self.sock.recvfrom(65535)
                 os.write(self.master, data)
             if self.master in readable:

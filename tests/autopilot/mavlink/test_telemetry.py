@@ -124,12 +124,13 @@ def test_every_message_round_trips_through_real_frames(aligned: Vehicle) -> None
     factories = {**telemetry.factories(), "SIM_STATE": telemetry.sim_state}
     built = 0
     for name, factory in factories.items():
-        msg = factory()
-        assert msg is not None, name  # HOME_POSITION too: where it stands, before arming
-        received = down(msg)
-        for field in msg.get_fieldnames():
-            sent, got = getattr(msg, field), getattr(received, field)
-            assert same_field(sent, got), (name, field, sent, got)
+        built_now = factory()
+        assert built_now is not None, name  # HOME_POSITION too: where it stands, before arming
+        for msg in built_now if isinstance(built_now, list) else [built_now]:
+            received = down(msg)
+            for field in msg.get_fieldnames():
+                sent, got = getattr(msg, field), getattr(received, field)
+                assert same_field(sent, got), (name, field, sent, got)
         built += 1
     assert built == len(factories)
 
@@ -561,3 +562,43 @@ def test_timesync_answers_requests_only() -> None:
     assert at_boot is not None and at_boot.tc1 != 0
     heartbeat = link.up(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
     assert answer_timesync(heartbeat, 1) is None
+
+
+def _all_round_scan(ranges_by_degree: dict[int, float]) -> LidarScan:
+    """A 360-beam scan (one per degree from forward, clockwise), 10 m everywhere but where
+    given."""
+    ranges = np.full(360, 10.0)
+    for degree, metres in ranges_by_degree.items():
+        ranges[degree] = metres
+    return LidarScan(1_000_000, np.radians(np.arange(360.0)), ranges, 0.1, 10.0)
+
+
+def test_px4_layout_is_72_north_aligned_sectors(fresh_copter: Vehicle) -> None:
+    """The px4-72 layout: an obstacle 2 m off the body's 10° (nearest in the sector), the
+    vehicle heading its estimated yaw ψ: sector round((10° + ψ) / 5°) holds it."""
+    fresh_copter.firmware.last_scan = _all_round_scan({10: 2.0, 11: 2.5, 190: 10.0})
+    yaw = math.degrees(fresh_copter.firmware.ekf.kinematics().yaw)
+    msg = down(Telemetry(fresh_copter, obstacle_layout="px4-72").obstacle_distance())
+    assert msg.frame == mavlink.MAV_FRAME_LOCAL_NED
+    assert (msg.increment, msg.increment_f, msg.angle_offset) == (5, 0.0, 0.0)
+    sector = round((10 + yaw) / 5) % 72
+    assert msg.distances[sector] == 200
+    others = [d for i, d in enumerate(msg.distances) if i != sector]
+    assert set(others) == {msg.max_distance + 1}  # every sector has beams, none returns
+
+
+def test_distance_sensors_layout_is_a_ring_of_eight(fresh_copter: Vehicle) -> None:
+    fresh_copter.firmware.last_scan = _all_round_scan({93: 1.5, 300: 3.0})
+    telemetry = Telemetry(fresh_copter, obstacle_layout="distance-sensors")
+    assert telemetry.obstacle_distance() is None
+    assert "DISTANCE_SENSOR" in telemetry.factories()
+    assert "DISTANCE_SENSOR" not in Telemetry(fresh_copter).factories()
+    sensors = telemetry.distance_sensors()
+    assert sensors is not None
+    messages = [down(m) for m in sensors]
+    assert [m.orientation for m in messages] == list(range(8))
+    assert [m.id for m in messages] == list(range(8))
+    # 93° is the right-facing sensor's (YAW_90, [67.5°, 112.5°)); 300° is YAW_315's.
+    readings = [m.current_distance for m in messages]
+    assert readings == [1000, 1000, 150, 1000, 1000, 1000, 1000, 300]
+    assert all(m.horizontal_fov == pytest.approx(math.radians(45)) for m in messages)
