@@ -1,6 +1,6 @@
 """The offboard controller when things go wrong mid-goal: a link that goes silent (the
 vehicle's own failsafe acts, the controller waits, takes OFFBOARD again and finishes the
-goal) and Ctrl-C (the rover is left holding)."""
+goal, or gives up when it does not come back) and Ctrl-C (the rover is left holding)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,13 @@ from autopilot.modes import FlightMode
 from mission.bundled import bundled_policy
 from mission.impairment import ImpairedLink, Impairment
 from mission.link import Message, VehicleLink, flight_mode, mavlink
-from mission.offboard import EXIT_INTERRUPTED, EXIT_OK, ControllerSettings, OffboardController
+from mission.offboard import (
+    EXIT_INTERRUPTED,
+    EXIT_LINK_LOST,
+    EXIT_OK,
+    ControllerSettings,
+    OffboardController,
+)
 from mission.sitl_process import free_udp_port, running_sitl
 from policy.policy_file import load_policy
 
@@ -105,6 +111,42 @@ def test_rover_rides_out_a_lost_link(tmp_path: Path) -> None:
     before, resumed = setpoints[: cut_at[0]], setpoints[cut_at[0] :]
     assert before and max(abs(m.vx) for m in before) > 0.05
     assert resumed[0].vx == 0.0 and resumed[0].yaw_rate == 0.0, resumed[0]
+
+
+def test_a_link_lost_for_good_ends_the_flight(tmp_path: Path) -> None:
+    """The radio goes quiet mid-goal and stays quiet: the vehicle holds on its own (its
+    offboard-loss failsafe, seen on a ground station's clean link), and the controller
+    gives up after ``reconnect_s``: exit 4."""
+    policy = load_policy(bundled_policy("terrestrial"))
+    controller_port = free_udp_port()
+    proxy = ImpairedLink(controller_port, Impairment())
+    try:
+        with running_sitl(
+            tmp_path, "rover", "terrestrial-train", speedup="2", offboard_port=proxy.port,
+            extra=["--start=-1.8,-1.8"],
+        ) as sitl:  # fmt: skip
+            ground = VehicleLink(f"udpin:127.0.0.1:{sitl.gcs_port}")
+            link = VehicleLink(f"udpin:127.0.0.1:{controller_port}")
+
+            def cut_after_offboard(text: str) -> None:
+                if text == "in OFFBOARD":
+                    threading.Timer(1.0, proxy.cut, (60.0,)).start()
+
+            settings = ControllerSettings(link_timeout_s=1.0, reconnect_s=2.0)
+            try:
+                ground.wait_heartbeat(30.0)
+                report = OffboardController(link, policy, settings, say=cut_after_offboard).fly(
+                    [np.array([1.0, -1.8, 0.0])]
+                )
+                ground.wait(lambda: ground.mode is FlightMode.HOLD, 10.0, "HOLD")
+            finally:
+                link.close()
+                ground.close()
+    finally:
+        proxy.close()
+    assert report.exit_code == EXIT_LINK_LOST, report.reason
+    assert report.reason == "link lost and not back within 2 s"
+    assert report.goals == []
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
