@@ -1,12 +1,14 @@
 """What docs/companion.md tells a drone developer, each on SITL: `navstack fly` over a
 serial line (a pseudo-terminal bridged to the SITL's offboard link) flying an exported ONNX
-actor with torch never imported; a flight refused when the vehicle sends no obstacle
-information, and stopped safely when it stops sending it in flight."""
+actor with torch never imported; a mission file with a global waypoint placed with the
+vehicle's home; a flight refused when the vehicle sends no obstacle information, and
+stopped safely when it stops sending it in flight."""
 
 from __future__ import annotations
 
 import os
 import pty
+import re
 import select
 import socket
 import subprocess
@@ -18,8 +20,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autopilot.geodesy import GeoReference
 from autopilot.modes import FlightMode
 from mission.bundled import bundled_policy
+from mission.files import write_mission
+from mission.files.goals import parse_goals
 from mission.link import VehicleLink, mavlink
 from mission.offboard import (
     EXIT_FAILSAFE,
@@ -111,6 +116,38 @@ def test_fly_an_onnx_actor_over_a_serial_line_without_torch(tmp_path: Path) -> N
     assert "goal 1/1 (N -0.60, E -1.80): reached" in out
     assert "holding, disarmed" in out
     assert "torch imported: False" in out
+
+
+def test_fly_a_plan_with_a_global_waypoint(tmp_path: Path) -> None:
+    """A QGroundControl .plan whose waypoint is 1.2 m north of where the rover stands, by
+    latitude and longitude (from its GLOBAL_POSITION_INT, not its home): `navstack fly
+    --mission` places it with the vehicle's HOME_POSITION and reaches it."""
+    with running_sitl(
+        tmp_path, "rover", "terrestrial-train", speedup="2", extra=["--start=-1.8,-1.8"]
+    ) as sitl:
+        ground = VehicleLink(f"udpin:127.0.0.1:{sitl.gcs_port}")
+        try:
+            ground.wait(
+                lambda: {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"} <= ground.last.keys(),
+                30.0, "the rover's position",
+            )  # fmt: skip
+            here, local = ground.last["GLOBAL_POSITION_INT"], ground.last["LOCAL_POSITION_NED"]
+        finally:
+            ground.close()
+        goal = parse_goals('vehicle = "rover"\n[[goal]]\nnorth = 1.2\neast = 0.0\n')
+        plan = tmp_path / "goal.plan"
+        write_mission(goal.to_global(GeoReference(here.lat / 1e7, here.lon / 1e7)), plan)
+        fly = subprocess.run(
+            [sys.executable, "-m", "navstack", "fly", "--connect", sitl.offboard_url,
+             "--policy", "terrestrial", "--mission", str(plan)],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+    assert fly.returncode == EXIT_OK, fly.stdout + fly.stderr
+    placed = re.search(r"goal 1/1 \(N (\S+), E (\S+)\): reached", fly.stdout)
+    assert placed is not None, fly.stdout
+    north, east = float(placed[1]), float(placed[2])
+    assert north == pytest.approx(local.x + 1.2, abs=0.05)
+    assert east == pytest.approx(local.y, abs=0.05)
 
 
 def test_no_obstacle_information_refuses_the_flight(tmp_path: Path) -> None:
