@@ -72,10 +72,11 @@ def test_the_bundled_policies_fly_any_obstacle_layout(
     tmp_path: Path, layout: str, robot: str, world: str
 ) -> None:
     """The SITL's other obstacle layouts (PX4's 72 north-aligned sectors, a ring of eight
-    rangefinders) read through the obstacle map: the bundled policies succeed as with the
-    task's own layout (the `task` layout: the scenarios and the evaluation above). Today's
-    SITL success in these worlds is 96 % and 92 % (mission/policies/README.md): at least 2
-    of 4 has a chance under 0.3 % of failing at those rates."""
+    rangefinders) read through the obstacle map: the bundled policies fly the first four
+    episodes end to end, without a failsafe, and reach at least two goals. With the task's
+    own layout they reach all four; what the other layouts cost in success is measured
+    over more episodes in mission/policies/README.md (the rover with the ring of
+    rangefinders reaches the first two only)."""
     policy = load_policy(bundled_policy(robot))
     report, _ = evaluate_in_sitl(
         policy, world, episodes=4, seed=0, work_dir=tmp_path, say=lambda _: None,
