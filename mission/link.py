@@ -30,6 +30,9 @@ COMPANION_SYSID = 245
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 
 TIMESTAMPED = frozenset({"ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYSTEM_TIME"})
+REORDER_WINDOW_MS = 10_000
+"""A timestamped message up to this much older than the one kept arrived out of order and
+is not kept [ms of vehicle time]; one older still is the vehicle's clock starting again."""
 
 
 class LinkError(RuntimeError):
@@ -92,6 +95,9 @@ class VehicleLink:
         self.last_heard_s = time.monotonic()
         self._acks: list[CommandAck] = []
         self.listeners: list[Callable[[Message], None]] = []
+        self.keep_alive: Callable[[], object] | None = None
+        """Called at every pump, whatever waits (a command's acknowledgement included): an
+        offboard controller keeps its setpoint stream going through it."""
 
     def close(self) -> None:
         self.conn.close()
@@ -107,6 +113,8 @@ class VehicleLink:
             if msg is None:
                 remaining = deadline - time.monotonic()
                 if count or remaining <= 0:
+                    if self.keep_alive is not None:
+                        self.keep_alive()
                     return count
                 self.conn.select(min(0.01, remaining))
                 continue
@@ -124,9 +132,13 @@ class VehicleLink:
         if msg.get_srcSystem() != self.sysid:
             return False
         self.last_heard_s = time.monotonic()
-        self.last[kind] = msg
         if kind in TIMESTAMPED:
-            self.time_boot_ms = max(self.time_boot_ms, int(msg.time_boot_ms))
+            stamp = int(msg.time_boot_ms)
+            kept = self.last.get(kind)
+            if kept is not None and REORDER_WINDOW_MS > int(kept.time_boot_ms) - stamp > 0:
+                return True  # overtaken on the way (a link that reorders): keep the newer
+            self.time_boot_ms = max(self.time_boot_ms, stamp)
+        self.last[kind] = msg
         if kind == "STATUSTEXT":
             self.texts.append(str(msg.text))
         elif kind == "COMMAND_ACK":
@@ -217,14 +229,20 @@ class VehicleLink:
         raise LinkError(f"no PARAM_VALUE for {name} after {retries + 1} tries")
 
     def send_body_velocity(
-        self, forward: float, right: float, down: float, yaw_rate: float
+        self,
+        forward: float,
+        right: float,
+        down: float,
+        yaw_rate: float,
+        time_boot_ms: int | None = None,
     ) -> None:
         """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_BODY_NED: velocity [m/s] forward /
         right / down in the heading frame and yaw rate [rad/s], MAVSDK's
-        ``set_velocity_body`` type mask."""
+        ``set_velocity_body`` type mask, stamped ``time_boot_ms`` (the vehicle time the
+        setpoint was computed at; default the newest heard)."""
         assert self.sysid is not None, "no heartbeat yet"
         self.mav.set_position_target_local_ned_send(
-            self.time_boot_ms,
+            self.time_boot_ms if time_boot_ms is None else time_boot_ms,
             self.sysid,
             self.compid,
             mavlink.MAV_FRAME_BODY_NED,

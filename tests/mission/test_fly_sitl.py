@@ -90,3 +90,25 @@ def test_an_authors_policy_flies_in_the_sitl_in_its_protocol(tmp_path: Path) -> 
     assert np.hypot(start[0], start[1]) < 0.3  # stage 2's spawn, the origin
     log = next((tmp_path / "sitl").glob("sitl-*.log")).read_text()
     assert "terrestrial-authors-unknown" in log
+
+
+@pytest.mark.parametrize("layout", ["px4-72", "distance-sensors"])
+@pytest.mark.parametrize(
+    ("robot", "world"), [("terrestrial", "terrestrial-train"), ("aerial", "aerial-unknown")]
+)
+def test_the_bundled_policies_fly_any_obstacle_layout(
+    tmp_path: Path, layout: str, robot: str, world: str
+) -> None:
+    """The SITL's other obstacle layouts (PX4's 72 north-aligned sectors, a ring of eight
+    rangefinders) read through the obstacle map: the bundled policies fly the first four
+    episodes end to end, without a failsafe, and reach at least two goals. With the task's
+    own layout they reach all four; what the other layouts cost in success is measured
+    over more episodes in mission/policies/README.md (the rover with the ring of
+    rangefinders reaches the first two only)."""
+    policy = load_policy(bundled_policy(robot))
+    report, _ = evaluate_in_sitl(
+        policy, world, episodes=4, seed=0, work_dir=tmp_path, say=lambda _: None,
+        obstacle_layout=layout,
+    )  # fmt: skip
+    assert report.successes >= 2, report.summary_line()
+    assert report.failsafes == 0, report.summary_line()
