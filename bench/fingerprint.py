@@ -213,6 +213,7 @@ def _session(
 ) -> dict[str, Any]:
     """Serve a vehicle for ``seconds`` of sim time; ``script(mav, t, heard)`` gives the peer's
     messages at each 10 ms tick from what it heard from the vehicle since the last one."""
+    from autopilot.mavlink.framing import decode_datagram
     from autopilot.modes import VehicleKind
     from sitl.server import SitlServer, UdpEndpoint
     from sitl.vehicle import SimulatedVehicle, VehicleConfig
@@ -239,7 +240,7 @@ def _session(
                     heard.extend(wire.reader.parse_buffer(frame) or [])
                 heard_upto = len(sent)
                 for message in script(wire.mav, vehicle.clock.now_s, heard):
-                    for received in link.parse(wire.pack(message)):
+                    for received in decode_datagram(link.mav, wire.pack(message)):
                         for answer in server.handle(received):
                             link.send(answer)
                 server._tick()

@@ -9,7 +9,11 @@ is wired here. Links, per PX4 SITL for instance ``i``:
 - optionally a TCP server on 127.0.0.1:5760+i (``--master tcp:…`` peers).
 
 A UDP link sends to its default remote until a peer writes to it, then answers the
-address it last heard from (as PX4 does). Every link carries all telemetry.
+address it last heard a valid frame from (as PX4 does): a datagram moves the link only if
+it holds a frame that passes the CRC check (and the signature check, when the link
+signs); junk from anywhere changes nothing. Each datagram is decoded on its own and each
+TCP connection as a stream that resynchronises after a bad frame
+(:mod:`autopilot.mavlink.framing`). Every link carries all telemetry.
 
 Pacing: the simulation is stepped in lockstep with the services, its clock held to
 ``speedup`` × wall time (``None``: as fast as the machine allows). Between bursts of
@@ -36,6 +40,7 @@ import numpy as np
 from autopilot.commander import CommandResult
 from autopilot.mavlink import Address, Message, mavlink, statustext
 from autopilot.mavlink.commands import CommandProtocol, EpisodeReset
+from autopilot.mavlink.framing import StreamDecoder, decode_datagram, is_trusted
 from autopilot.mavlink.missions import MissionProtocol
 from autopilot.mavlink.offboard import OffboardReceiver
 from autopilot.mavlink.params import ParamProtocol
@@ -97,7 +102,6 @@ class _Link(ABC):
     def __init__(self, name: str, sysid: int, tlog: Tlog | None) -> None:
         self.name = name
         self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=1)
-        self.mav.robust_parsing = True
         self.tlog = tlog
 
     # pymavlink writes packed frames to its "file"; this object is that file.
@@ -117,8 +121,8 @@ class _Link(ABC):
     def send(self, message: Message) -> None:
         self.mav.send(message)
 
-    def parse(self, data: bytes) -> list[Message]:
-        messages = [m for m in self.mav.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+    def logged(self, messages: list[Message]) -> list[Message]:
+        """``messages``, written to the tlog first."""
         if self.tlog is not None:
             for message in messages:
                 self.tlog.write(bytes(message.get_msgbuf()))
@@ -157,8 +161,10 @@ class UdpLink(_Link):
                 data, sender = self.sock.recvfrom(MAX_DATAGRAM)
             except (BlockingIOError, ConnectionRefusedError):
                 return messages
-            self.remote = sender
-            messages.extend(self.parse(data))
+            received = decode_datagram(self.mav, data)
+            if any(is_trusted(self.mav, message) for message in received):
+                self.remote = sender
+            messages.extend(self.logged(received))
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -178,7 +184,7 @@ class TcpLink(_Link):
         self.server.bind(local)
         self.server.listen(4)
         self.server.setblocking(False)
-        self.clients: list[socket.socket] = []
+        self.clients: dict[socket.socket, StreamDecoder] = {}
 
     def transmit(self, frame: bytes) -> None:
         for client in list(self.clients):
@@ -188,7 +194,7 @@ class TcpLink(_Link):
                 self._drop(client)
 
     def _drop(self, client: socket.socket) -> None:
-        self.clients.remove(client)
+        del self.clients[client]
         client.close()
 
     def receive(self) -> list[Message]:
@@ -198,9 +204,9 @@ class TcpLink(_Link):
             except BlockingIOError:
                 break
             client.setblocking(False)
-            self.clients.append(client)
+            self.clients[client] = StreamDecoder(self.mav)
         messages: list[Message] = []
-        for client in list(self.clients):
+        for client, stream in list(self.clients.items()):
             try:
                 data = client.recv(MAX_DATAGRAM)
             except BlockingIOError:
@@ -210,7 +216,7 @@ class TcpLink(_Link):
             if not data:
                 self._drop(client)
                 continue
-            messages.extend(self.parse(data))
+            messages.extend(self.logged(stream.feed(data)))
         return messages
 
     def fileno(self) -> int:

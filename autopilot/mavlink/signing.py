@@ -9,8 +9,9 @@ mission); any other — commands, PARAM_SET, mission upload and clear, SET_MODE,
 SET_POSITION_TARGET_* and everything not listed — is rejected and counted by message
 name in :attr:`LinkSigning.rejected`. :meth:`LinkSigning.configure` turns on pymavlink's
 robust parsing (as mavutil's connections have it), so a rejected frame comes out of the
-parser as a ``BAD_DATA`` message ("Invalid signature") instead of raising; the runner
-drops those, and the frame never reaches the services.
+parser as a ``BAD_DATA`` message ("Invalid signature") instead of raising, and
+``MAVLink.decode`` raises for it (:mod:`autopilot.mavlink.framing` drops the frame): it
+never reaches the services.
 
 Key file (:func:`load_key`): either exactly 32 raw bytes, or 64 hexadecimal characters
 (surrounding whitespace, such as a final newline, ignored).

@@ -16,8 +16,8 @@ queue (read from /proc/net/udp) so that none is dropped unread. Kinds:
   POSCTL, takeoff, episode reset, reposition), setpoints and PARAM_SETs, addressed to
   another system or component.
 
-The stream is parsed locally first exactly as the vehicle will (one pymavlink parser per
-link, one datagram at a time) to prove that no garbage frame decodes into a message by
+The stream is decoded locally first exactly as the vehicle will (each datagram on its own,
+:mod:`autopilot.mavlink.framing`) to prove that no garbage frame decodes into a message by
 chance; any datagram where one does is left out. On the vehicle's side: the process
 keeps running, streaming HEARTBEAT and hovering where it was, in HOLD and armed
 throughout; no absurd command is ACCEPTED and no wrong-target command answered; no
@@ -39,6 +39,7 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.mavlink.framing import decode_datagram
 from tests.interop.harness import (
     ParamInfo,
     copter_registry,
@@ -462,20 +463,16 @@ def datagrams(plan: Plan, rng: random.Random) -> list[tuple[int, bytes]]:
 def parse_locally(
     grams: list[tuple[int, bytes]], intended: set[bytes]
 ) -> tuple[Counter[str], list[int]]:
-    """Parse as the vehicle will: what decodes (intended frames by message type), and the
+    """Decode as the vehicle will (:func:`decode_datagram`, each datagram on its own):
+    the intended frames that reach the services, by message type and source, and the
     datagrams where garbage decoded into a known message by chance."""
-    parsers = [dialect.MAVLink(None), dialect.MAVLink(None)]
-    for parser in parsers:
-        parser.robust_parsing = True
+    parser = dialect.MAVLink(None)
     decoded: Counter[str] = Counter()
     accidents = []
-    for index, (link, data) in enumerate(grams):
-        for msg in parsers[link].parse_buffer(data) or []:
-            kind = msg.get_type()
-            if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
-                decoded[kind if kind == "BAD_DATA" else "UNKNOWN_*"] += 1
-            elif bytes(msg.get_msgbuf()) in intended:
-                decoded[f"{kind} from {msg.get_srcSystem()}"] += 1
+    for index, (_, data) in enumerate(grams):
+        for msg in decode_datagram(parser, data):
+            if bytes(msg.get_msgbuf()) in intended:
+                decoded[f"{msg.get_type()} from {msg.get_srcSystem()}"] += 1
             else:
                 accidents.append(index)
     return decoded, accidents
@@ -629,7 +626,7 @@ def test_fuzz_100k_frames_while_hovering(tmp_path: Path) -> None:
             for k, n in decoded.items()
             if k.startswith("COMMAND") and k.endswith(f" {ABSURD_SRC}")
         )
-        reached = sum(n for k, n in decoded.items() if " from " in k)
+        reached = sum(decoded.values())
         print(
             f"\nfuzz: {sum(sent_frames.values())} frames sent in {len(grams)} datagrams "
             f"({sent_bytes / 1e6:.1f} MB) in {sending_s:.1f} s wall, {sim_s:.1f} s sim"
