@@ -42,9 +42,10 @@ REPO = Path(__file__).resolve().parent.parent
 NAVSTACK = [sys.executable, "-m", "navstack"]
 SYSID = 61
 """The scripted sessions' vehicle."""
-UNRECORDED = {"command", "commit", "written", "policy", "out_dir"}
+UNRECORDED = {"command", "commit", "written", "policy", "out_dir", "sha256"}
 """Keys whose values say where and when a run was made, not what it computed (so do the
-timings: keys ending in ``wall_s`` or ``per_s``)."""
+timings: keys ending in ``wall_s`` or ``per_s``); and a policy file's digest, which covers
+its command and commit besides the contents hashed here."""
 
 
 def _digest(value: Any, h: Any) -> None:

@@ -12,23 +12,30 @@ A policy file (``.pt``, written with :func:`torch.save`, read with
   control period — as the code that trained it built them;
 - ``training``: η, seed, preset, world, fidelity, episodes and environment steps, the
   training command line and the git commit of the code (``-dirty`` if it had local
-  changes).
+  changes);
+- ``sha256``: the SHA-256 of everything above (:func:`policy_digest`: every tensor's
+  dtype, shape and bytes, every value of the metadata), so that any change to the file's
+  contents shows.
 
 :func:`load_policy` checks all of it against the task as this code builds it and refuses,
-with the reason, a file that is not a policy file, is corrupt, is of another version, or
-whose interface differs (another observation layout or normalisation would make the
-actor's inputs mean something else). :func:`export_torchscript` writes the actor with its
-action scaling as a TorchScript module that maps normalised observations to actions in
-physical units, for use without navstack.
+with the reason, a file that is not a policy file, is corrupt (its zip archive's CRCs or
+its digest do not match its contents), is of another version, or whose interface differs
+(another observation layout or normalisation would make the actor's inputs mean something
+else). A file without a digest was written before policy files had one: it loads with
+:attr:`Policy.verified` false, checked by its zip CRCs alone. :func:`export_torchscript`
+writes the actor with its action scaling as a TorchScript module that maps normalised
+observations to actions in physical units, for use without navstack.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import subprocess
 import tempfile
-from dataclasses import asdict, dataclass, field
+import zipfile
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +50,8 @@ from policy.td3 import Actor
 
 FORMAT = "navstack-policy"
 VERSION = 1
+DIGEST_KEY = "sha256"
+"""The policy file's entry holding :func:`policy_digest` of the others."""
 
 
 class PolicyFileError(ValueError):
@@ -105,6 +114,8 @@ class Policy:
     spec: TaskSpec
     training: TrainingRecord
     path: Path | None = None
+    verified: bool = True
+    """Whether the file's digest was checked (false: a file from before digests)."""
     _device: torch.device = field(default_factory=lambda: torch.device("cpu"))
 
     @property
@@ -154,20 +165,64 @@ def atomic_save(obj: Any, path: Path) -> None:
         raise
 
 
+def _feed(value: Any, h: Any) -> None:
+    """Feed ``value`` (nested dicts, lists, tensors, numbers, strings) into the hash ``h``,
+    each item tagged with its kind so that no two values feed the same bytes."""
+    if isinstance(value, dict):
+        h.update(b"{%d" % len(value))
+        for key, item in sorted(value.items(), key=lambda kv: (type(kv[0]).__name__, repr(kv[0]))):
+            _feed(key, h)
+            _feed(item, h)
+    elif isinstance(value, list | tuple):
+        h.update(b"[%d" % len(value))
+        for item in value:
+            _feed(item, h)
+    elif isinstance(value, Tensor):
+        data = value.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy()
+        h.update(f"T{value.dtype}{tuple(value.shape)}:{data.size}:".encode())
+        h.update(data.tobytes())
+    elif isinstance(value, str):
+        encoded = value.encode()
+        h.update(b"s%d:" % len(encoded) + encoded)
+    else:  # bool, int, float, None; repr is exact for floats (NaN included)
+        h.update(f"{type(value).__name__}:{value!r};".encode())
+
+
+def policy_digest(data: dict[str, Any]) -> str:
+    """The SHA-256 (hex) of a policy file's entries but the digest itself."""
+    h = hashlib.sha256()
+    _feed({k: v for k, v in data.items() if k != DIGEST_KEY}, h)
+    return h.hexdigest()
+
+
 def save_policy(
     path: Path, actor_state: dict[str, Tensor], spec: TaskSpec, training: TrainingRecord
 ) -> None:
-    """Write a policy file (atomically)."""
-    atomic_save(
-        {
-            "format": FORMAT,
-            "version": VERSION,
-            "actor": actor_state,
-            "task": task_interface(spec),
-            "training": asdict(training),
-        },
-        path,
-    )
+    """Write a policy file (atomically), with its digest."""
+    data: dict[str, Any] = {
+        "format": FORMAT,
+        "version": VERSION,
+        "actor": actor_state,
+        "task": task_interface(spec),
+        "training": asdict(training),
+    }
+    data[DIGEST_KEY] = policy_digest(data)
+    atomic_save(data, path)
+
+
+def _zip_damage(path: Path) -> str | None:
+    """What in the file's zip archive fails its CRC-32 check, or None (also for a file
+    that is no zip archive: torch's loader has judged those)."""
+    try:
+        archive = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError):
+        return None
+    with archive:
+        try:
+            member = archive.testzip()
+        except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError) as exc:
+            return f"its zip archive is damaged ({exc})"
+    return None if member is None else f"{member} fails its zip CRC check"
 
 
 def load_policy(
@@ -200,6 +255,16 @@ def load_policy(
         ) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise fail(f"not a navstack policy file (no format {FORMAT!r})")
+    saved_digest = data.get(DIGEST_KEY)
+    try:
+        digest = policy_digest(data)
+    except (RuntimeError, TypeError, ValueError) as exc:  # a tensor no policy file holds
+        raise fail(f"corrupt policy ({type(exc).__name__}: {exc})") from None
+    if saved_digest is not None and saved_digest != digest:
+        raise fail("corrupt policy: its contents do not match their SHA-256 digest")
+    damaged = _zip_damage(path)
+    if damaged is not None:
+        raise fail(f"corrupt policy: {damaged}")
     if data.get("version") != VERSION:
         raise fail(f"policy file version {data.get('version')!r}; this navstack reads {VERSION}")
     for key in ("actor", "task", "training"):
@@ -207,10 +272,10 @@ def load_policy(
             raise fail(f"missing or malformed {key!r} section")
     interface = data["task"]
     saved_robot = interface.get("robot")
-    if saved_robot not in TASKS:
+    if not isinstance(saved_robot, str) or saved_robot not in TASKS:
         raise fail(f"unknown robot {saved_robot!r}")
     saved_protocol = interface.setdefault("protocol", "navstack")
-    if saved_protocol not in PROTOCOLS:
+    if not isinstance(saved_protocol, str) or saved_protocol not in PROTOCOLS:
         raise fail(f"unknown protocol {saved_protocol!r}")
     spec = task(saved_robot, saved_protocol)
     if robot is not None and robot != saved_robot:
@@ -221,7 +286,10 @@ def load_policy(
             "and actions mean something else there"
         )
     expected = task_interface(spec)
-    differing = sorted(k for k in expected if interface.get(k) != expected[k])
+    try:
+        differing = sorted(k for k in expected if interface.get(k) != expected[k])
+    except (RuntimeError, TypeError, ValueError):  # a tensor where a number belongs
+        raise fail("corrupt policy (its task section holds tensors)") from None
     if differing:
         details = "; ".join(
             f"{k}: file {interface.get(k)!r}, here {expected[k]!r}" for k in differing
@@ -230,8 +298,11 @@ def load_policy(
     try:
         actor = Actor.from_state_dict(data["actor"])
         training = TrainingRecord(**data["training"])
-    except (KeyError, TypeError, RuntimeError, IndexError) as exc:
+    except (KeyError, TypeError, RuntimeError, IndexError, AttributeError, ValueError) as exc:
         raise fail(f"corrupt policy ({type(exc).__name__}: {exc})") from None
+    wrong = _mistyped_record_fields(training)
+    if wrong:
+        raise fail(f"corrupt policy (training record fields of the wrong type: {wrong})")
     first = next(m for m in actor.net if isinstance(m, nn.Linear))
     if first.in_features != spec.observation_size or actor.action_low.shape[0] != spec.action_dim:
         raise fail(
@@ -244,7 +315,19 @@ def load_policy(
     if not all(torch.isfinite(t).all() for t in actor.state_dict().values()):
         raise fail("corrupt policy (non-finite weights)")
     actor.eval()
-    return Policy(actor=actor, spec=spec, training=training, path=path)
+    verified = saved_digest is not None
+    return Policy(actor=actor, spec=spec, training=training, path=path, verified=verified)
+
+
+def _mistyped_record_fields(record: TrainingRecord) -> list[str]:
+    """The fields of ``record`` whose values are not of their declared type."""
+    kinds = {"int": (int,), "str": (str,), "float": (float, int)}
+    return [
+        f.name
+        for f in fields(record)
+        if isinstance(getattr(record, f.name), bool)
+        or not isinstance(getattr(record, f.name), kinds[str(f.type)])
+    ]
 
 
 class _DeployedActor(nn.Module):

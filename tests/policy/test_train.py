@@ -14,7 +14,14 @@ import torch
 
 from navstack.cli import main
 from policy.evaluate import episode_seeds, evaluate_policy, write_report
-from policy.policy_file import PolicyFileError, export_torchscript, load_policy, save_policy
+from policy.policy_file import (
+    DIGEST_KEY,
+    PolicyFileError,
+    export_torchscript,
+    load_policy,
+    policy_digest,
+    save_policy,
+)
 from policy.tasks import AERIAL, TERRESTRIAL
 from policy.td3 import TD3
 from policy.train import CSV_FIELDS, TrainSettings, make_env, train, train_group
@@ -63,6 +70,7 @@ def test_train_writes_the_run(tmp_path: Path) -> None:
     assert result.learning_steps == result.env_steps - TINY_START_STEPS + 1
     assert any(p.name.startswith("events") for p in (out / "tensorboard").iterdir())
     policy = load_policy(out / "final_actor.pt", robot="terrestrial")
+    assert policy.verified  # it carries its digest
     assert policy.training.eta == 2 and policy.training.seed == 3
     assert policy.training.command == "test" and policy.training.episodes == 6
     assert policy.training.commit  # the checkout's commit, or "unknown"
@@ -134,6 +142,7 @@ def test_policy_file_rejects_bad_files(tmp_path: Path) -> None:
     ):
         copy = torch.load(good, weights_only=True)
         mutate(copy)
+        copy[DIGEST_KEY] = policy_digest(copy)  # consistent: the check under test refuses it
         bad = tmp_path / "bad.pt"
         torch.save(copy, bad)
         with pytest.raises(PolicyFileError, match=message):
