@@ -84,6 +84,14 @@ WALL_THICKNESS_M = 0.2
 
 FREE_SPACE_GRID_M = 0.05
 """Cell size of the grid on which start/goal feasibility is checked [m]."""
+MAX_HALF_SIZE_M = 25.0
+"""The largest arena a world file may declare [m]: the free-space grid grows with the
+square of the arena (1000 × 1000 cells at this size)."""
+MAX_GRID_VALUES = 10_000
+"""The most values a goal grid may have along one coordinate."""
+SPAWN_PAIR_DRAWS = 1000
+"""Start/goal pairs a world file's check draws (from a fixed seed) to see that pairs far
+enough apart exist; :meth:`World.sample_start_goal` tries ten times as many."""
 
 
 class WorldError(ValueError):
@@ -273,6 +281,22 @@ class World:
             result = np.minimum(result, _box_sdf_xy(box, points))
         return result
 
+    def point_problem(self, north: float, east: float, altitude: float | None = None) -> str | None:
+        """Why nothing can start or end at (north, east) [m], ``altitude`` [m] above the
+        ground (aerial; ``None``: not asked): no finite position, outside the arena,
+        inside an obstacle (its footprint), or not between the ground and the arena's
+        height. ``None`` if something can."""
+        values = (north, east) if altitude is None else (north, east, altitude)
+        if not all(math.isfinite(v) for v in values):
+            return "not a finite position"
+        if max(abs(north), abs(east)) >= self.half_size:
+            return f"outside the arena (±{self.half_size:g} m)"
+        if float(self.clearance_xy(np.array([north, east]))) < 0:
+            return "inside an obstacle"
+        if altitude is not None and not 0 < altitude < self.height:
+            return f"altitude {altitude:g} m is not between 0 and the arena's {self.height:g} m"
+        return None
+
     @cached_property
     def _clearance_grid(self) -> tuple[NDArray[np.float64], float]:
         """Clearance at the centres of a grid over the arena, and the cell size [m]."""
@@ -322,12 +346,14 @@ class World:
         """Raise :class:`WorldError` unless starts and goals can be drawn per the rules."""
         region = self.spawn_region
         if len(region) == 0:
-            raise WorldError(f"world {self.name!r}: no free space at the spawn clearance")
+            raise WorldError(
+                f"world {self.name!r}: spawn.clearance: no free space at the spawn clearance"
+            )
         span = np.max(region, axis=0) - np.min(region, axis=0)
         if float(np.hypot(*span)) < self.spawn.min_start_goal:
             raise WorldError(
-                f"world {self.name!r}: free space too small for start-goal distance "
-                f"{self.spawn.min_start_goal} m"
+                f"world {self.name!r}: spawn.min_start_goal: free space too small for "
+                f"start-goal distance {self.spawn.min_start_goal} m"
             )
 
     def sample_start_goal(
@@ -495,7 +521,11 @@ class _Fields:
             raise self.error(name, "missing")
         return default
 
-    def number(self, name: str, default: Any = None, *, positive: bool = True) -> float:
+    def number(
+        self, name: str, default: Any = None, *, positive: bool = True, minimum: float = -math.inf
+    ) -> float:
+        """A finite number; positive, unless ``positive`` is false (then at least
+        ``minimum``)."""
         value = self._get(name, _REQUIRED if default is None else default)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.error(name, f"expected a number, got {value!r}")
@@ -503,6 +533,8 @@ class _Fields:
             raise self.error(name, f"must be finite, got {value!r}")
         if positive and value <= 0:
             raise self.error(name, f"must be positive, got {value!r}")
+        if value < minimum:
+            raise self.error(name, f"must be at least {minimum:g}, got {value!r}")
         return float(value)
 
     def pair(self, name: str, *, required: bool = True) -> tuple[float, float] | None:
@@ -510,7 +542,10 @@ class _Fields:
         if value is None:
             return None
         ok = isinstance(value, list) and len(value) == 2
-        if not ok or not all(isinstance(v, int | float) and math.isfinite(v) for v in value):
+        if not ok or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in value
+        ):
             raise self.error(name, f"expected two finite numbers, got {value!r}")
         return float(value[0]), float(value[1])
 
@@ -549,6 +584,8 @@ def parse_world(text: str, source: str = "<string>") -> World:
     arena = top.table_of("arena")
     arena.reject_unknown({"half_size", "height"})
     half_size, height = arena.number("half_size"), arena.number("height")
+    if half_size > MAX_HALF_SIZE_M:
+        raise arena.error("half_size", f"must be at most {MAX_HALF_SIZE_M:g} m, got {half_size}")
     spawn_fields = top.table_of("spawn")
     spawn_fields.reject_unknown(
         {"clearance", "min_start_goal", "altitude", "start", "goals", "goal_region", "goal_grid"}
@@ -557,7 +594,7 @@ def parse_world(text: str, source: str = "<string>") -> World:
     if altitude is not None and not 0 < altitude[0] <= altitude[1] < height:
         raise spawn_fields.error("altitude", f"need 0 < low <= high < arena height, got {altitude}")
     spawn = SpawnRules(
-        clearance=spawn_fields.number("clearance", positive=False),
+        clearance=spawn_fields.number("clearance", positive=False, minimum=0.0),
         min_start_goal=spawn_fields.number("min_start_goal"),
         altitude=altitude,
         **_fixed_spawn(spawn_fields, robot, half_size, height),
@@ -583,11 +620,70 @@ def parse_world(text: str, source: str = "<string>") -> World:
         raise WorldError(
             f"{source}: spawn.start.position: {(start.north, start.east)} is inside an obstacle"
         )
+    _check_goal_rule(world, source)
     try:
         world.check_feasible()
     except WorldError as exc:
         raise WorldError(f"{source}: {exc}") from exc
+    if world.spawn.start is None:
+        _check_pairs(world, source)
     return world
+
+
+def _check_goal_rule(world: World, source: str) -> None:
+    """Refuse a fixed goal inside an obstacle, a goal region with no free point and a goal
+    grid whose exclusions leave no goal (or none after some goal)."""
+    spawn = world.spawn
+    for i, (north, east) in enumerate(spawn.goals):
+        if float(world.clearance_xy(np.array([north, east]))) < 0:
+            raise WorldError(f"{source}: spawn.goals[{i}]: {(north, east)} is inside an obstacle")
+    for i, region in enumerate(spawn.goal_regions):
+        norths = np.arange(region.north[0], region.north[1] + 1e-9, FREE_SPACE_GRID_M)
+        easts = np.arange(region.east[0], region.east[1] + 1e-9, FREE_SPACE_GRID_M)
+        points = np.stack(np.meshgrid(norths, easts, indexing="ij"), axis=-1)
+        if not np.any(world.clearance_xy(points) >= 0):
+            raise WorldError(f"{source}: spawn.goal_region[{i}]: lies inside obstacles")
+    grid, start = spawn.goal_grid, spawn.start
+    if grid is None or start is None:
+        return
+    where = f"{source}: spawn.goal_grid"
+    spans = (grid.north, grid.east, grid.altitude)
+    intervals = max((high - low) / grid.step for low, high in spans)  # may overflow to inf
+    if not intervals < MAX_GRID_VALUES:
+        raise WorldError(
+            f"{where}.step: {grid.step} gives over {MAX_GRID_VALUES} values along a coordinate"
+        )
+    gn, ge = np.meshgrid(grid.values(grid.north), grid.values(grid.east), indexing="ij")
+    allowed = (np.abs(gn - start.north) > grid.start_box) | (
+        np.abs(ge - start.east) > grid.start_box
+    )
+    for o in world.obstacles:
+        allowed &= (np.abs(gn - o.x) > grid.obstacle_box) | (np.abs(ge - o.y) > grid.obstacle_box)
+    norths, easts = gn[allowed], ge[allowed]
+    if len(norths) == 0:
+        raise WorldError(f"{where}: every point lies within a box of an obstacle or the start")
+    # After goal g the next lies at least previous_goal_box from g along north or east.
+    reach = np.maximum(
+        np.maximum(norths - norths.min(), norths.max() - norths),
+        np.maximum(easts - easts.min(), easts.max() - easts),
+    )
+    if np.any(reach < grid.previous_goal_box):
+        raise WorldError(f"{where}: after some goals no other lies outside previous_goal_box")
+
+
+def _check_pairs(world: World, source: str) -> None:
+    """Refuse a world whose drawn starts and goals are (nearly) never far enough apart."""
+    rng = np.random.default_rng(0)
+    region = world.spawn_region
+    ends = region[rng.integers(len(region), size=(2, SPAWN_PAIR_DRAWS))]
+    if world.spawn.altitude is not None:
+        heights = rng.uniform(*world.spawn.altitude, size=(2, SPAWN_PAIR_DRAWS, 1))
+        ends = np.concatenate([ends, heights], axis=-1)
+    if not np.any(np.linalg.norm(ends[1] - ends[0], axis=-1) >= world.spawn.min_start_goal):
+        raise WorldError(
+            f"{source}: spawn.min_start_goal: none of {SPAWN_PAIR_DRAWS} drawn start/goal "
+            f"pairs is {world.spawn.min_start_goal} m apart"
+        )
 
 
 def _fixed_spawn(f: _Fields, robot: str, half_size: float, height: float) -> dict[str, Any]:
@@ -654,9 +750,9 @@ def _fixed_spawn(f: _Fields, robot: str, half_size: float, height: float) -> dic
             east=_span(grid, "east", half_size),
             altitude=altitude_span,
             step=grid.number("step"),
-            obstacle_box=grid.number("obstacle_box", positive=False),
-            start_box=grid.number("start_box", positive=False),
-            previous_goal_box=grid.number("previous_goal_box", positive=False),
+            obstacle_box=grid.number("obstacle_box", positive=False, minimum=0.0),
+            start_box=grid.number("start_box", positive=False, minimum=0.0),
+            previous_goal_box=grid.number("previous_goal_box", positive=False, minimum=0.0),
         )
     return fields
 

@@ -143,6 +143,73 @@ def test_malformed_world_names_file_field_and_reason(
     assert field in message and reason in message
 
 
+GRID_WORLD = """
+name = "g"
+robot = "aerial"
+[arena]
+half_size = 4.9
+height = 5.0
+[spawn]
+clearance = 1.0
+min_start_goal = 1.0
+altitude = [0.5, 4.0]
+start = { position = [0.0, 0.0], yaw = 0.0, altitude = 2.5 }
+[spawn.goal_grid]
+north = [0.0, 3.9]
+east = [-3.9, 4.0]
+altitude = [0.5, 3.9]
+step = 0.1
+obstacle_box = 1.0
+start_box = 0.6
+previous_goal_box = 1.0
+[[obstacle]]
+shape = "cylinder"
+center = [2.0, 2.0]
+radius = 0.6
+"""
+LIST_WORLD = VALID.replace(
+    "min_start_goal = 1.0", "min_start_goal = 1.0\nstart = { position = [-1.5, -1.5] }"
+)
+
+
+@pytest.mark.parametrize(
+    ("text", "edit", "field", "reason"),
+    [
+        (VALID, ("clearance = 0.4", "clearance = -1"), "spawn.clearance", "at least 0"),
+        (VALID, ("half_size = 2.5", "half_size = 1e6"), "arena.half_size", "at most 25"),
+        (VALID, ("center = [1.0, 1.0]", "center = [true, 1.0]"), "center", "two finite"),
+        (VALID, ("min_start_goal = 1.0", "min_start_goal = 6.5"), "min_start_goal",
+         "free space too small"),
+        (VALID, ("min_start_goal = 1.0", "min_start_goal = 5.7"), "min_start_goal",
+         "none of 1000 drawn start/goal pairs"),
+        (VALID, ("clearance = 0.4", "clearance = 2.6"), "spawn.clearance", "no free space"),
+        (LIST_WORLD, ("min_start_goal = 1.0", "min_start_goal = 1.0\ngoals = [[1.0, 1.1]]"),
+         "spawn.goals[0]", "inside an obstacle"),
+        (LIST_WORLD, ("min_start_goal = 1.0", "min_start_goal = 1.0\n"
+                      "goal_region = [{ north = [0.9, 1.1], east = [0.9, 1.1] }]"),
+         "spawn.goal_region[0]", "inside obstacles"),
+        (GRID_WORLD, ("obstacle_box = 1.0", "obstacle_box = -0.5"), "obstacle_box", "at least 0"),
+        (GRID_WORLD, ("start_box = 0.6", "start_box = -1"), "start_box", "at least 0"),
+        (GRID_WORLD, ("step = 0.1", "step = 1e-9"), "goal_grid.step", "over 10000 values"),
+        (GRID_WORLD, ("step = 0.1", "step = 5e-324"), "goal_grid.step", "over 10000 values"),
+        (GRID_WORLD, ("start_box = 0.6", "start_box = 9"), "goal_grid", "every point"),
+        (GRID_WORLD, ("previous_goal_box = 1.0", "previous_goal_box = 4.5"), "goal_grid",
+         "no other lies outside previous_goal_box"),
+        (GRID_WORLD, ("altitude = 2.5", "altitude = 7"), "spawn.start.altitude", "below"),
+        (GRID_WORLD, ("yaw = 0.0", "yaw = nan"), "spawn.start.yaw", "finite"),
+    ],
+)  # fmt: skip
+def test_world_values_must_mean_what_they_say(
+    text: str, edit: tuple[str, str], field: str, reason: str
+) -> None:
+    assert edit[0] in text
+    with pytest.raises(WorldError) as info:
+        parse_world(text.replace(*edit, 1), "bad.toml")
+    message = str(info.value)
+    assert message.startswith("bad.toml: ") and field in message and reason in message, message
+    parse_world(text, "good.toml")  # the file as it was is fine
+
+
 def test_invalid_toml_and_infeasible_worlds_are_rejected() -> None:
     with pytest.raises(WorldError, match=r"bad\.toml: not valid TOML"):
         parse_world("name = ", "bad.toml")
