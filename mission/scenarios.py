@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,12 +40,14 @@ from numpy.typing import NDArray
 
 from autopilot.modes import VehicleKind
 from mission.bundled import bundled_policies, bundled_policy
+from mission.files.fields import Fields
 from mission.link import VehicleLink
 from mission.offboard import ControllerSettings, FlightReport, OffboardController
 from mission.sitl_process import running_sitl
 from policy.policy_file import Policy, load_policy
 from policy.tasks import TASKS, TaskSpec
-from sitl.world import VEHICLE_ROBOT
+from sitl.vehicle import default_body_radius_m
+from sitl.world import VEHICLE_ROBOT, WorldError, load_world
 
 
 class ScenarioError(ValueError):
@@ -105,91 +107,128 @@ class ScenarioResult:
         return text + (f" ({'; '.join(self.failures)})" if self.failures else "")
 
 
+_TOP_FIELDS = {"name", "vehicle", "world", "policy", "start", "speedup", "takeoff_alt", "seed",
+               "goal", "criteria"}  # fmt: skip
+
+
+def _at_least(f: Fields, value: float, where: str, low: float, *, above: bool = False) -> float:
+    """``value``, refused unless at least ``low`` (above it with ``above``)."""
+    if value < low or (above and value == low):
+        raise f.error(where, f"must be {'above' if above else 'at least'} {low:g}, got {value!r}")
+    return value
+
+
 def load_scenario(path: Path) -> Scenario:
-    """Read a scenario file; :class:`ScenarioError` with the field and reason if bad."""
-
-    def fail(where: str, reason: str) -> ScenarioError:
-        return ScenarioError(f"{path}: {where}: {reason}")
-
+    """Read a scenario file and check it against its world: every value of its type and
+    range, the start and the goals in the world's free space (a copter's below the
+    arena's height), the policy a file that exists. :class:`ScenarioError` names the file,
+    the field and the reason."""
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
-    known = {"name", "vehicle", "world", "policy", "start", "speedup", "takeoff_alt", "seed",
-             "goal", "criteria"}  # fmt: skip
-    for key in data:
-        if key not in known:
-            raise fail(key, "unknown field")
-    vehicle = _get(data, "vehicle", str, fail)
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from None
+    f = Fields(str(path), ScenarioError)
+    f.reject_unknown(data, _TOP_FIELDS, "")
+    vehicle = f.text(f.get(data, "vehicle", ""), "vehicle")
     try:
-        task = TASKS[VEHICLE_ROBOT[VehicleKind(vehicle)]]
+        kind = VehicleKind(vehicle)
     except ValueError:
-        kinds = " or ".join(kind.value for kind in VehicleKind)
-        raise fail("vehicle", f"{vehicle!r} is not {kinds}") from None
-    policy_text = _get(data, "policy", str, fail)
+        kinds = " or ".join(k.value for k in VehicleKind)
+        raise f.error("vehicle", f"{vehicle!r} is not {kinds}") from None
+    task = TASKS[VEHICLE_ROBOT[kind]]
+    world_name = f.text(f.get(data, "world", ""), "world")
+    try:
+        world = load_world(world_name)
+    except WorldError as exc:
+        raise f.error("world", str(exc)) from None
+    if world.robot != task.robot:
+        raise f.error("world", f"{world.name} is a world of the {world.robot} robot")
+    policy_text = f.text(f.get(data, "policy", ""), "policy")
     policy = (
         bundled_policy(policy_text)
         if policy_text in bundled_policies()
         else (path.parent / policy_text)
     )
-    goals_data = data.get("goal")
-    if not isinstance(goals_data, list) or not goals_data:
-        raise fail("goal", "at least one [[goal]] is needed")
+    if not policy.is_file():
+        raise f.error("policy", f"{policy}: no such file (nor a bundled policy's name)")
+
+    def in_world(where: str, north: float, east: float, up: float | None = None) -> None:
+        problem = world.point_problem(north, east, up)
+        if problem is not None:
+            raise f.error(where, f"({north:g}, {east:g}) is {problem} of {world.name}")
+
+    goals_data = f.array(f.get(data, "goal", ""), "goal")
+    if not goals_data:
+        raise f.error("goal", "at least one [[goal]] is needed")
     goals = []
-    for i, goal in enumerate(goals_data):
-        for key in goal:
-            if key not in ("north", "east", "up"):
-                raise fail(f"goal[{i}].{key}", "unknown field")
-        north = _get(goal, "north", float, fail, f"goal[{i}].")
-        east = _get(goal, "east", float, fail, f"goal[{i}].")
-        up = _get(goal, "up", float, fail, f"goal[{i}].") if task.aerial else 0.0
-        goals.append(np.array([north, east, -up]))
-    start = data.get("start")
-    if start is not None and (
-        not isinstance(start, list)
-        or len(start) != 2
-        or not all(isinstance(v, int | float) for v in start)
-    ):
-        raise fail("start", "expected [north, east]")
-    criteria_data = data.get("criteria", {})
-    if not isinstance(criteria_data, dict):
-        raise fail("criteria", "expected a table")
-    for key in criteria_data:
-        if key not in ("all_goals", "max_time_s", "min_clearance_m"):
-            raise fail(f"criteria.{key}", "unknown field")
-    criteria = Criteria(
-        all_goals=bool(criteria_data.get("all_goals", True)),
-        max_time_s=float(criteria_data.get("max_time_s", math.inf)),
-        min_clearance_m=float(criteria_data.get("min_clearance_m", 0.0)),
-    )
-    speedup = float(data.get("speedup", 10.0))
-    if not speedup > 0:
-        raise fail("speedup", "must be positive")
-    takeoff = data.get("takeoff_alt")
+    for i, raw in enumerate(goals_data):
+        where = f"goal[{i}]"
+        goal = f.table(raw, where)
+        f.reject_unknown(goal, {"north", "east", "up"}, where)
+        north = f.number(f.get(goal, "north", where), f"{where}.north")
+        east = f.number(f.get(goal, "east", where), f"{where}.east")
+        up = f.number(f.get(goal, "up", where), f"{where}.up") if task.aerial else None
+        if not task.aerial and "up" in goal:  # a rover keeps to the ground: checked, unused
+            f.number(goal["up"], f"{where}.up")
+        in_world(where, north, east, up)
+        goals.append(np.array([north, east, -(up or 0.0)]))
+    start = None
+    if "start" in data:
+        north, east = (
+            f.number(v, f"start[{i}]") for i, v in enumerate(f.array(data["start"], "start", 2))
+        )
+        in_world("start", north, east)
+        radius = default_body_radius_m(kind)
+        if not world.is_clear(north, east, radius):
+            raise f.error(
+                "start", f"the {vehicle}'s body (radius {radius:g} m) touches an obstacle"
+            )
+        start = (north, east)
+    raw_criteria = f.table(data.get("criteria", {}), "criteria")
+    f.reject_unknown(raw_criteria, {"all_goals", "max_time_s", "min_clearance_m"}, "criteria")
+    criteria = Criteria()
+    if "all_goals" in raw_criteria:
+        criteria = replace(
+            criteria, all_goals=f.flag(raw_criteria["all_goals"], "criteria.all_goals")
+        )
+    if "max_time_s" in raw_criteria:
+        seconds = f.number(raw_criteria["max_time_s"], "criteria.max_time_s")
+        criteria = replace(
+            criteria, max_time_s=_at_least(f, seconds, "criteria.max_time_s", 0, above=True)
+        )
+    if "min_clearance_m" in raw_criteria:
+        metres = f.number(raw_criteria["min_clearance_m"], "criteria.min_clearance_m")
+        criteria = replace(
+            criteria, min_clearance_m=_at_least(f, metres, "criteria.min_clearance_m", 0)
+        )
+    takeoff = None
+    if "takeoff_alt" in data:
+        if not task.aerial:
+            raise f.error("takeoff_alt", f"only a copter takes off, not a {vehicle}")
+        takeoff = _at_least(
+            f, f.number(data["takeoff_alt"], "takeoff_alt"), "takeoff_alt", 0, above=True
+        )
+        if not takeoff < world.height:
+            raise f.error(
+                "takeoff_alt", f"{takeoff:g} m is not below the arena's {world.height:g} m"
+            )
+    speedup = f.number(data.get("speedup", 10.0), "speedup")
+    seed = f.integer(data.get("seed", 0), "seed")
     return Scenario(
-        name=str(data.get("name", path.stem)),
+        name=f.text(data.get("name", path.stem), "name"),
         vehicle=vehicle,
-        world=_get(data, "world", str, fail),
+        world=world_name,
         policy=policy,
         goals=tuple(goals),
-        start=None if start is None else (float(start[0]), float(start[1])),
-        speedup=speedup,
-        takeoff_alt_m=None if takeoff is None else float(takeoff),
-        seed=int(data.get("seed", 0)),
+        start=start,
+        speedup=_at_least(f, speedup, "speedup", 0, above=True),
+        takeoff_alt_m=takeoff,
+        seed=int(_at_least(f, seed, "seed", 0)),
         criteria=criteria,
         source=path,
     )
-
-
-def _get(table: Any, key: str, kind: type, fail: Any, prefix: str = "") -> Any:
-    if not isinstance(table, dict) or key not in table:
-        raise fail(f"{prefix}{key}", "missing")
-    value = table[key]
-    if kind is float and isinstance(value, int | float) and not isinstance(value, bool):
-        return float(value)
-    if not isinstance(value, kind):
-        raise fail(f"{prefix}{key}", f"expected {kind.__name__}, got {value!r}")
-    return value
 
 
 def run_scenario(

@@ -25,11 +25,12 @@ from autopilot.firmware import CopterFirmware, RoverFirmware
 from autopilot.geodesy import GeoReference
 from autopilot.modes import VehicleKind
 from navstack.seeding import rng_stream
-from sitl.airframes import PHYSICS_RATE_HZ, CopterAirframe, RoverAirframe
+from sitl.airframes import COPTER_BODY_RADIUS_M, PHYSICS_RATE_HZ, CopterAirframe, RoverAirframe
 from sitl.battery import BatteryParams
 from sitl.clock import SimClock
 from sitl.geometry import BulletGeometry, GeometryEngine, NumpyGeometry
 from sitl.lidar import LidarParams
+from sitl.rover import RoverParams
 from sitl.sensors import SensorSuiteParams
 from sitl.state import VehicleState
 from sitl.wind import WindParams
@@ -96,6 +97,12 @@ VEHICLES: dict[
 """Each kind's airframe with its firmware on board."""
 
 
+def default_body_radius_m(kind: VehicleKind) -> float:
+    """The footprint radius of a ``kind`` vehicle with its default parameters [m]: a start
+    must leave that much clear (:meth:`SimulatedVehicle.reset_episode`)."""
+    return COPTER_BODY_RADIUS_M if kind is VehicleKind.COPTER else RoverParams().body_radius_m
+
+
 class SimulatedVehicle:
     """An airframe and its firmware, stepped in lockstep (see the module).
 
@@ -127,7 +134,21 @@ class SimulatedVehicle:
         if start is None:
             spawn = world.spawn_point(rng_stream(config.seed, "start"))
             start = (float(spawn[0]), float(spawn[1]))
+        else:
+            self._check_start(*start)
         self._power_on(np.array([start[0], start[1], 0.0]), config.start_yaw, config.seed)
+
+    def _check_start(self, north: float, east: float) -> None:
+        """Refuse (ValueError) a start where the vehicle's body would touch an obstacle or
+        wall, or that is no position at all."""
+        radius, world = self.airframe.body_radius_m, self.config.world
+        finite = math.isfinite(north) and math.isfinite(east)
+        if not (finite and world.is_clear(north, east, radius)):
+            raise ValueError(
+                f"start ({north:.2f}, {east:.2f}) m is not in free space (the "
+                f"{self.config.kind.value}'s body, radius {radius:g} m, would touch an "
+                "obstacle or wall)"
+            )
 
     def _power_on(self, position_ned: Vector3, yaw: float, seed: int) -> None:
         """Place the vehicle, with fresh sensors and battery drawing on ``seed``."""
@@ -160,9 +181,7 @@ class SimulatedVehicle:
         seed = self.seed + 1 if seed is None else seed
         if start_ned is None:
             start_ned = self.config.world.spawn_point(rng_stream(seed, "start"))
-        north, east = float(start_ned[0]), float(start_ned[1])
-        if not self.config.world.is_clear(north, east, self.airframe.body_radius_m):
-            raise ValueError(f"start ({north:.2f}, {east:.2f}) m is not in free space")
+        self._check_start(float(start_ned[0]), float(start_ned[1]))
         self.firmware.restart()
         self._power_on(
             np.array([start_ned[0], start_ned[1], 0.0]), 0.0 if math.isnan(yaw) else yaw, seed

@@ -1,6 +1,6 @@
-"""Typed reads from JSON or TOML values (``.plan`` and goal-list files), each failure a
-:class:`~mission.files.items.MissionFileError` naming the file and the field path
-(``mission.items[2].params[6]``, ``goal[1].north``)."""
+"""Typed reads from JSON or TOML values (``.plan``, goal-list and scenario files), each
+failure a :class:`~mission.files.items.MissionFileError` (or the reader's own error)
+naming the file and the field path (``mission.items[2].params[6]``, ``goal[1].north``)."""
 
 from __future__ import annotations
 
@@ -12,13 +12,17 @@ from mission.files.items import MissionFileError
 
 
 class Fields:
-    """Typed reads from JSON or TOML values, each failure naming the file and field path."""
+    """Typed reads from JSON or TOML values, each failure naming the file and field path.
 
-    def __init__(self, source: str) -> None:
+    ``error`` is the exception raised, :class:`MissionFileError` for mission files (the
+    scenario files of :mod:`mission.scenarios` raise their own)."""
+
+    def __init__(self, source: str, error: type[ValueError] = MissionFileError) -> None:
         self.source = source
+        self._error = error
 
-    def error(self, where: str, reason: str) -> MissionFileError:
-        return MissionFileError(f"{self.source}: {where or 'top level'}: {reason}")
+    def error(self, where: str, reason: str) -> ValueError:
+        return self._error(f"{self.source}: {where or 'top level'}: {reason}")
 
     def table(self, value: Any, where: str) -> Mapping[str, Any]:
         if not isinstance(value, dict):
@@ -33,6 +37,11 @@ class Fields:
     def integer(self, value: Any, where: str) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(where, f"expected an integer, got {value!r}")
+        return value
+
+    def flag(self, value: Any, where: str) -> bool:
+        if not isinstance(value, bool):
+            raise self.error(where, f"expected true or false, got {value!r}")
         return value
 
     def number(self, value: Any, where: str, *, null: bool = False) -> float:

@@ -3,7 +3,8 @@
 ::
 
     vehicle = "copter"   # optional: "copter" (the default) or "rover"
-    world = "aerial-train"  # optional: the world the goals are meant for
+    world = "aerial-train"  # optional: the world the goals are meant for (a name or a
+                            # file); each goal must lie in its free space
     takeoff_alt = 1.5    # optional, copter only: climb to this height first [m]
 
     [[goal]]
@@ -27,8 +28,10 @@ import tomli_w
 
 from autopilot.mavlink import mavlink
 from autopilot.mission import MissionCommand
+from autopilot.modes import VehicleKind
 from mission.files.fields import Fields
 from mission.files.items import VEHICLES, Mission, MissionFileError, Vehicle, Waypoint, frame_name
+from sitl.world import VEHICLE_ROBOT, WorldError, load_world
 
 _VEHICLES_BY_NAME: dict[str, Vehicle] = {v: v for v in VEHICLES}
 _GOAL_PARAMS = (0.0, 0.0, 0.0, math.nan)
@@ -72,7 +75,33 @@ def parse_goals(text: str, source: str = "<goals>") -> Mission:
         else:
             down = math.nan
         waypoints.append(_goal(north, east, down))
+    if world is not None:
+        _check_in_world(f, world, waypoints, vehicle)
     return Mission(tuple(waypoints), vehicle, world=world, source=source)
+
+
+def _check_in_world(f: Fields, name: str, waypoints: list[Waypoint], vehicle: Vehicle) -> None:
+    """Refuse a goal (or takeoff height) the goal list's world has no room for."""
+    try:
+        world = load_world(name)
+    except WorldError as exc:
+        raise f.error("world", str(exc)) from None
+    if world.robot != VEHICLE_ROBOT[VehicleKind(vehicle)]:
+        raise f.error(
+            "world", f"{world.name} is a world of the {world.robot} robot, not a {vehicle}'s"
+        )
+    goals = [w for w in waypoints if w.command == MissionCommand.NAV_WAYPOINT]
+    for i, goal in enumerate(goals):
+        up = None if vehicle != "copter" else -goal.z
+        problem = world.point_problem(goal.x, goal.y, up)
+        if problem is not None:
+            raise f.error(f"goal[{i}]", f"{problem} of {world.name}")
+    if len(goals) < len(waypoints):  # the leading takeoff
+        height = -waypoints[0].z
+        if not height < world.height:
+            raise f.error(
+                "takeoff_alt", f"{height:g} m is not below the arena's {world.height:g} m"
+            )
 
 
 def _takeoff(altitude: float) -> Waypoint:

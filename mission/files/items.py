@@ -215,10 +215,18 @@ class Mission:
         These are the goals for the policy to fly one after another. TAKEOFF, LAND and
         RETURN_TO_LAUNCH items are left out (they are the autopilot's to fly), and so are
         DO_CHANGE_SPEED items (the policy sets its own pace); a NaN z
-        keeps the current height (a rover's goals). Arguments and errors as
-        :meth:`to_mission_items`, which checks every item.
+        keeps the current height (a rover's goals). A goal without a horizontal position
+        (NaN x or y: "here" to the autopilot) is refused: the policy has nowhere to go.
+        Arguments and errors as :meth:`to_mission_items`, which checks every item.
         """
         items = self.to_mission_items(geo, home_z)
+        for i, (waypoint, item) in enumerate(zip(self.waypoints, items, strict=True)):
+            if item.command in POSITION_COMMANDS and (
+                math.isnan(waypoint.x) or math.isnan(waypoint.y)
+            ):
+                raise self._error(
+                    i, "a goal needs a position: its x/latitude or y/longitude is NaN"
+                )
         return [item.position_ned.copy() for item in items if item.command in POSITION_COMMANDS]
 
     def to_local_ned(self, geo: GeoReference, home_z: float = 0.0) -> Mission:

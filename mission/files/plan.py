@@ -134,9 +134,7 @@ def _plan_item(f: Fields, raw: Any, where: str) -> Waypoint:
     params_where = join(where, "params")
     raw_params = f.array(f.get(item, "params", where), params_where, 7)
     params = [f.number(v, f"{params_where}[{i}]", null=True) for i, v in enumerate(raw_params)]
-    autocontinue = f.get(item, "autoContinue", where)
-    if not isinstance(autocontinue, bool):
-        raise f.error(join(where, "autoContinue"), f"expected true or false, got {autocontinue!r}")
+    autocontinue = f.flag(f.get(item, "autoContinue", where), join(where, "autoContinue"))
     p = params
     try:
         return Waypoint(command, frame, (p[0], p[1], p[2], p[3]), p[4], p[5], p[6], autocontinue)

@@ -510,7 +510,7 @@ def test_goals_round_trip(tmp_path: Path) -> None:
     rover = Mission(
         (
             Waypoint(WP, LOCAL, (0, 0, 0, NAN), 1.0, 2.0, NAN),
-            Waypoint(WP, LOCAL, (0, 0, 0, NAN), 3.0, 4.0, -0.25),
+            Waypoint(WP, LOCAL, (0, 0, 0, NAN), -2.0, 0.4, -0.25),
         ),
         vehicle="rover",
         world="terrestrial-unknown",
@@ -660,3 +660,36 @@ def test_read_mission_errors(tmp_path: Path) -> None:
     latin = tmp_path / "latin.toml"
     latin.write_bytes(b"world = '\xe9'\n")
     assert "cannot read" in error(read_mission, latin)
+
+
+# ------------------------------------------------------------------ goals a policy can fly
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (("north = 2.0", "north = 6.0"), r"goal\[0\]: outside the arena \(±5 m\) of aerial-train"),
+        (("east = -1.0", "east = -2.0"), r"goal\[0\]: inside an obstacle of aerial-train"),
+        (("up = 1.5", "up = 5.5"), r"goal\[0\]: altitude 5\.5 m is not between 0 and"),
+        (("up = 2.0", "up = -1"), r"goal\[1\]: altitude -1 m is not between 0 and"),
+        (("takeoff_alt = 1.5", "takeoff_alt = 7"), r"takeoff_alt: 7 m is not below the arena"),
+        (('world = "aerial-train"', 'world = "atlantis"'), r"world: no world named 'atlantis'"),
+        (('world = "aerial-train"', 'world = "terrestrial-train"'), r"world: .* terrestrial robot"),
+    ],
+)
+def test_a_goal_list_refuses_goals_its_world_has_no_room_for(
+    edit: tuple[str, str], message: str
+) -> None:
+    got = error(parse_goals, GOALS_TOML.replace(*edit), "goals.toml")
+    assert got.startswith("goals.toml: ") and re.search(message, got), got
+
+
+def test_a_waypoint_without_a_position_is_no_goal() -> None:
+    """A local waypoint at ``nan, nan`` went up as (0, 0) and became the policy's goal: it
+    is refused, naming the waypoint (a global one the item conversion refuses already)."""
+    here = MAVPROXY_WPL + "4\t0\t1\t16\t0\t0\t0\t0\tnan\tnan\t-1.5\t1\n"
+    mission = parse_wpl(here, "here.waypoints")
+    got = error(mission.to_goals, GEO)
+    assert got == "here.waypoints: waypoints[3]: a goal needs a position: its x/latitude or " + (
+        "y/longitude is NaN"
+    )

@@ -69,6 +69,58 @@ def test_bad_scenarios_are_refused_with_their_field(tmp_path: Path, text: str, w
         load_scenario(path)
 
 
+BAD_VALUES = [
+    (GOOD.replace("north = 1.0", "north = nan"), "goal[0].north", "must be finite"),
+    (GOOD.replace("east = 2.0", "east = inf"), "goal[0].east", "must be finite"),
+    (GOOD.replace("north = 1.0", "north = 7.0"), "goal[0]", "outside the arena"),
+    (GOOD.replace("north = 1.0", "north = 0.2").replace("east = 2.0", "east = 0.5"), "goal[0]",
+     "inside an obstacle"),
+    (GOOD.replace("up = 1.5", "up = 0"), "goal[0]", "altitude 0 m is not between"),
+    (GOOD.replace("up = 1.5", "up = 6"), "goal[0]", "altitude 6 m is not between"),
+    (GOOD.replace("up = 1.5", "up = true"), "goal[0].up", "expected a number"),
+    (GOOD + "[[goal]]\nnorth = 1\n", "goal[1].east", "missing"),
+    ("goal = 5\n" + GOOD.split("[[goal]]")[0], "goal", "expected an array"),
+    ("goal = [1, 2]\n" + GOOD.split("[[goal]]")[0], "goal[0]", "expected an object/table"),
+    ("goal = []\n" + GOOD.split("[[goal]]")[0], "goal", "at least one"),
+    ("start = [0.0, 0.5]\n" + GOOD, "start", "inside an obstacle"),
+    ("start = [0.0, 1.15]\n" + GOOD, "start", "body (radius 0.3 m) touches"),
+    ("start = [9.0, 0.0]\n" + GOOD, "start", "outside the arena"),
+    ("start = [true, 1.0]\n" + GOOD, "start[0]", "expected a number"),
+    ("start = [nan, 1.0]\n" + GOOD, "start[0]", "must be finite"),
+    ('start = "here"\n' + GOOD, "start", "expected an array"),
+    ("speedup = 0\n" + GOOD, "speedup", "must be above 0"),
+    ("speedup = nan\n" + GOOD, "speedup", "must be finite"),
+    ('speedup = "fast"\n' + GOOD, "speedup", "expected a number"),
+    ("seed = -1\n" + GOOD, "seed", "must be at least 0"),
+    ("seed = 1.5\n" + GOOD, "seed", "expected an integer"),
+    ("takeoff_alt = nan\n" + GOOD, "takeoff_alt", "must be finite"),
+    ("takeoff_alt = -1\n" + GOOD, "takeoff_alt", "must be above 0"),
+    ("takeoff_alt = 9\n" + GOOD, "takeoff_alt", "not below the arena"),
+    (GOOD.replace('name = "t"', "name = 3"), "name", "expected a string"),
+    (GOOD.replace('policy = "aerial"', 'policy = "nowhere.pt"'), "policy", "no such file"),
+    (GOOD.replace('policy = "aerial"', "policy = 1"), "policy", "expected a string"),
+    (GOOD.replace('world = "aerial-unknown"', 'world = "atlantis"'), "world", "no world named"),
+    (GOOD.replace('world = "aerial-unknown"', 'world = "terrestrial-train"'), "world",
+     "world of the terrestrial robot"),
+    (GOOD + "[criteria]\nmax_time_s = 0\n", "criteria.max_time_s", "must be above 0"),
+    (GOOD + "[criteria]\nmax_time_s = \"long\"\n", "criteria.max_time_s", "expected a number"),
+    (GOOD + "[criteria]\nmin_clearance_m = -1\n", "criteria.min_clearance_m", "at least 0"),
+    (GOOD + "[criteria]\nall_goals = 1\n", "criteria.all_goals", "expected true or false"),
+    ("criteria = 1\n" + GOOD, "criteria", "expected an object/table"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("text", "where", "reason"), BAD_VALUES)
+def test_scenario_values_are_checked_against_their_world(
+    tmp_path: Path, text: str, where: str, reason: str
+) -> None:
+    path = tmp_path / "t.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value).startswith(f"{path}: {where}: ") and reason in str(info.value)
+
+
 def test_rover_goals_need_no_altitude(tmp_path: Path) -> None:
     path = tmp_path / "r.toml"
     path.write_text(
