@@ -126,6 +126,30 @@ def check_params(obj: Any) -> None:
                 raise ParamError(f"{where} above its maximum {spec.maximum} {spec.unit}".rstrip())
 
 
+def read_param_file(path: Path) -> dict[str, float]:
+    """The values a parameter file stores: a JSON object of parameter names and finite
+    numbers. Raises :class:`ParamError` naming the file, and the entry, if it is not one."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise ParamError(f"{path}: unreadable parameter file: {exc}") from None
+    if not isinstance(data, dict):
+        raise ParamError(
+            f"{path}: a parameter file is a JSON object of names and numbers, "
+            f"not a {type(data).__name__}"
+        )
+    values: dict[str, float] = {}
+    for name, value in data.items():
+        try:
+            number = float(value) if isinstance(value, int | float) else math.nan
+        except OverflowError:  # an integer beyond any float
+            number = math.inf
+        if isinstance(value, bool) or not math.isfinite(number):
+            raise ParamError(f"{path}: {name}: expected a finite number, got {value!r}")
+        values[name] = number
+    return values
+
+
 _Group = TypeVar("_Group")
 
 
@@ -154,10 +178,7 @@ class ParameterRegistry:
         self._listeners: dict[type, Callable[[Any], None]] = {}
         self._stored: dict[str, float] = {}
         if path is not None and path.exists():
-            try:
-                self._stored = {str(k): float(v) for k, v in json.loads(path.read_text()).items()}
-            except (OSError, ValueError, AttributeError) as exc:
-                raise ParamError(f"{path}: unreadable parameter file: {exc}") from exc
+            self._stored = read_param_file(path)
 
     def add(self, group: _Group, on_change: Callable[[_Group], None] | None = None) -> _Group:
         """Register a parameter group; returns it with stored values applied."""
@@ -177,7 +198,10 @@ class ParameterRegistry:
         for name, value in self._stored.items():
             entry = self._entries.get(name)
             if entry is not None and entry.group is cls:
-                self._install(entry, value, persist=False)
+                try:
+                    self._install(entry, value, persist=False)
+                except ParamError as exc:
+                    raise ParamError(f"{self._path}: {exc}") from None
         installed: _Group = self._groups[cls]
         return installed
 

@@ -74,7 +74,10 @@ def parse_goals(text: str, source: str = "<goals>") -> Mission:
             raise f.error(f"{where}.up", "missing (a copter's goal needs a height)")
         else:
             down = math.nan
-        waypoints.append(_goal(north, east, down))
+        try:
+            waypoints.append(_goal(north, east, down))
+        except ValueError as exc:  # a goal the mission protocol cannot carry
+            raise f.error(where, str(exc)) from None
     if world is not None:
         _check_in_world(f, world, waypoints, vehicle)
     return Mission(tuple(waypoints), vehicle, world=world, source=source)

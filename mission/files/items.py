@@ -106,7 +106,7 @@ class Waypoint:
                 raise ValueError(f"latitude {self.x} out of range [-90, 90]")
             if not (math.isnan(self.y) or -180 <= self.y <= 180):
                 raise ValueError(f"longitude {self.y} out of range [-180, 180]")
-        elif any(abs(v) > INT32_MAX for v in self._wire_xy()):
+        elif any(abs(v) * self._wire_scale() > INT32_MAX for v in (self.x, self.y)):
             raise ValueError(f"x, y = {self.x}, {self.y} do not fit MISSION_ITEM_INT")
 
     def _key(self) -> tuple[Any, ...]:
@@ -120,13 +120,14 @@ class Waypoint:
     def __hash__(self) -> int:
         return hash(tuple(None if math.isnan(v) else v for v in self._key()))
 
-    def _wire_xy(self) -> tuple[int, int]:
+    def _wire_scale(self) -> float:
+        """MISSION_ITEM_INT's units of x and y per unit of this frame's."""
         if self.frame in GLOBAL_FRAMES:
-            scale = 1e7
-        elif self.frame == mavlink.MAV_FRAME_LOCAL_NED:
-            scale = 1e4
-        else:
-            scale = 1.0
+            return 1e7
+        return 1e4 if self.frame == mavlink.MAV_FRAME_LOCAL_NED else 1.0
+
+    def _wire_xy(self) -> tuple[int, int]:
+        scale = self._wire_scale()
         x, y = (0 if math.isnan(v) else round(v * scale) for v in (self.x, self.y))
         return x, y
 

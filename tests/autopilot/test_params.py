@@ -1,12 +1,23 @@
 """Parameters: declarations with limits, and the per-vehicle registry."""
 
+import json
 import math
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from hypothesis import given
 
-from autopilot.params import ParamError, ParameterRegistry, check_params, param, param_specs
+from autopilot.params import (
+    ParamError,
+    ParameterRegistry,
+    check_params,
+    param,
+    param_specs,
+    read_param_file,
+)
+from tests.fuzzing import FUZZ, mutated
 
 
 @dataclass(frozen=True)
@@ -81,3 +92,36 @@ def test_corrupt_parameter_file_is_reported(tmp_path: Path) -> None:
     path.write_text("{not json")
     with pytest.raises(ParamError, match="unreadable parameter file"):
         ParameterRegistry(path)
+
+
+# ---------------------------------------------------------------------------- fuzz
+
+PARAM_FILE = json.dumps(
+    {"COM_OF_LOSS_T": 1.5, "MPC_XY_P": 0.9, "GF_ACTION": 1, "GF_PREDICT": 0}, indent=1
+)
+
+
+@FUZZ
+@given(mutated(PARAM_FILE))
+def test_fuzz_mutated_parameter_files_load_or_are_refused(text: str) -> None:
+    """A mutated parameter file is refused (ParamError, naming the file), or every value
+    the copter's firmware takes from it is within its limits."""
+    from autopilot.firmware import CopterFirmware
+    from autopilot.geodesy import GeoReference
+    from sitl.clock import SimClock
+
+    with tempfile.TemporaryDirectory() as work:
+        path = Path(work) / "params.json"
+        path.write_text(text)
+        try:
+            stored = read_param_file(path)
+            registry = CopterFirmware(SimClock(), GeoReference(), path).registry
+        except ParamError as exc:
+            assert str(exc).startswith(f"{path}: ")
+            return
+    for name, value in stored.items():
+        if name in registry:
+            spec = registry.spec(name)
+            assert spec.minimum is None or registry.value(name) >= spec.minimum
+            assert spec.maximum is None or registry.value(name) <= spec.maximum
+            assert registry.value(name) == registry.kind(name)(value)

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from autopilot.geodesy import GeoReference
 from autopilot.mavlink import mavlink
@@ -29,6 +31,7 @@ from mission.files import (
     write_mission,
 )
 from tests.autopilot.mavlink import FakeClock, Link, commander_on_ground, of_type
+from tests.fuzzing import FUZZ, mutated
 
 GEO = GeoReference()
 NAN = math.nan
@@ -693,3 +696,23 @@ def test_a_waypoint_without_a_position_is_no_goal() -> None:
     assert got == "here.waypoints: waypoints[3]: a goal needs a position: its x/latitude or " + (
         "y/longitude is NaN"
     )
+
+
+# ---------------------------------------------------------------------------- fuzz
+
+FUZZ_TEXTS = [(parse_plan, QGC_PLAN), (parse_wpl, MAVPROXY_WPL), (parse_goals, GOALS_TOML)]
+
+
+@FUZZ
+@given(st.data())
+def test_fuzz_mutated_mission_files_load_or_are_refused(data: st.DataObject) -> None:
+    """A mutated ``.plan``, ``QGC WPL`` or goal list is refused (MissionFileError), or is
+    a mission whose goals are finite positions (or is refused when asked for them)."""
+    parse, text = data.draw(st.sampled_from(FUZZ_TEXTS))
+    try:
+        mission = parse(data.draw(mutated(text)), "fuzz")
+        goals = mission.to_goals(GEO)
+    except MissionFileError as exc:
+        assert str(exc).startswith("fuzz: ")
+        return
+    assert all(np.all(np.isfinite(goal[:2])) for goal in goals)

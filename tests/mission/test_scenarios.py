@@ -4,16 +4,20 @@ criteria judge a flight."""
 from __future__ import annotations
 
 import math
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from mission.bundled import bundled_policies, bundled_policy, bundled_scenarios
 from mission.offboard import FlightReport, GoalResult
 from mission.scenarios import Criteria, ScenarioError, judge, load_scenario
 from policy.tasks import TASKS
 from sitl.world import load_world
+from tests.fuzzing import FUZZ, mutated
 
 
 def test_one_bundled_policy_per_robot() -> None:
@@ -145,3 +149,29 @@ def test_judge_applies_every_criterion(tmp_path: Path) -> None:
     assert any("clearance 0.80 m" in f for f in result.failures)
     missed = FlightReport(goals=[GoalResult(np.zeros(3), "timeout", 99.0, 1.0, math.inf)])
     assert "0 of 1 goals reached" in judge(scenario, missed).failures
+
+
+# ---------------------------------------------------------------------------- fuzz
+
+SCENARIO_TEXTS = sorted(path.read_text() for path in bundled_scenarios())
+
+
+@FUZZ
+@given(st.data())
+def test_fuzz_mutated_scenario_files_load_or_are_refused(data: st.DataObject) -> None:
+    """A mutated bundled scenario is refused (ScenarioError), or every goal and the start
+    of the scenario it is lie in its world's free space."""
+    text = data.draw(mutated(data.draw(st.sampled_from(SCENARIO_TEXTS))))
+    with tempfile.TemporaryDirectory() as work:
+        path = Path(work) / "fuzz.toml"
+        path.write_text(text)
+        try:
+            scenario = load_scenario(path)
+        except ScenarioError as exc:
+            assert str(exc).startswith(f"{path}: ")
+            return
+    world = load_world(scenario.world)
+    up = (lambda goal: -goal[2]) if scenario.task.aerial else (lambda goal: None)
+    assert all(world.point_problem(g[0], g[1], up(g)) is None for g in scenario.goals)
+    assert scenario.start is None or world.point_problem(*scenario.start) is None
+    assert scenario.speedup > 0 and scenario.seed >= 0

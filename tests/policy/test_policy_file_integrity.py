@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from mission.bundled import bundled_policies, bundled_policy
@@ -21,8 +21,7 @@ from policy.policy_file import (
     load_policy,
     policy_digest,
 )
-
-FUZZ = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+from tests.fuzzing import FUZZ
 
 
 def tensor_data_span(path: Path) -> tuple[int, int]:

@@ -4,6 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from sitl.world import (
     Box,
@@ -15,6 +17,7 @@ from sitl.world import (
     procedural_world,
     world_names,
 )
+from tests.fuzzing import FUZZ, mutated
 
 VALID = """
 name = "t"
@@ -306,3 +309,28 @@ def test_is_clear_agrees_with_the_exact_clearance(name: str) -> None:
         exact = world.clearance_xy(points) >= radius
         fast = [world.is_clear(float(x), float(y), radius) for x, y in points]
         np.testing.assert_array_equal(fast, exact)
+
+
+# ---------------------------------------------------------------------------- fuzz
+
+FUZZ_WORLDS = {
+    name: load_world(name).to_toml()
+    for name in ("terrestrial-train", "terrestrial-authors-train", "aerial-authors-unknown")
+}
+"""A drawn world, a listed goal rule and a goal grid (the aerial arenas' free-space grids
+are four times the terrestrial ones', so one aerial world keeps the budget)."""
+
+
+@FUZZ
+@given(st.data())
+def test_fuzz_mutated_world_files_load_or_are_refused(data: st.DataObject) -> None:
+    """A mutated world file is refused (WorldError), or it is a world episodes start in."""
+    text = data.draw(mutated(data.draw(st.sampled_from(sorted(FUZZ_WORLDS.values())))))
+    try:
+        world = parse_world(text, "fuzz.toml")
+    except WorldError as exc:
+        assert str(exc).startswith("fuzz.toml: ")
+        return
+    start, goal, yaw = world.sample_episode(np.random.default_rng(0))
+    assert world.point_problem(*start[:2]) is None and np.isfinite(yaw)
+    assert np.all(np.isfinite(goal))
