@@ -11,7 +11,6 @@ the world.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,10 +19,14 @@ from matplotlib.figure import Figure
 from autopilot.modes import VehicleKind
 from mission.bundled import bundled_scenarios
 from mission.scenarios import ScenarioResult, load_scenario, run_scenario
+from navstack import checks
 from sitl.plot import draw_world
 from sitl.world import load_world
 
 GCS_PORT = 14550
+DEMO_OUTPUTS = ("demo.tlog", "trajectory.png", "sitl-*.log", "params-*.json")
+"""What a demo writes into its ``out``: the frames, the picture, the SITL's log and
+parameters."""
 
 
 def demo_scenario(vehicle: str) -> Path:
@@ -42,16 +45,24 @@ class DemoSettings:
         vehicle: whose demo scenario (``demo-<vehicle>``) is flown.
         out: the folder for the ``.tlog``, the SITL's log and the picture.
         speedup: sim seconds per wall second, positive; ``None``: the scenario's.
+        force: write into an ``out`` that holds an earlier demo's files
+            (:data:`DEMO_OUTPUTS`), which are refused otherwise.
     """
 
     vehicle: VehicleKind = VehicleKind.COPTER
     out: Path = Path("navstack-demo")
     speedup: float | None = None
+    force: bool = False
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "vehicle", VehicleKind(self.vehicle))
-        if self.speedup is not None and not (math.isfinite(self.speedup) and self.speedup > 0):
-            raise ValueError(f"speedup must be positive, got {self.speedup}")
+        try:
+            object.__setattr__(self, "vehicle", VehicleKind(self.vehicle))
+        except ValueError:
+            kinds = " or ".join(kind.value for kind in VehicleKind)
+            raise checks.refuse("--vehicle", kinds, self.vehicle) from None
+        if self.speedup is not None:
+            checks.positive("--speedup", self.speedup)
+        checks.output_dir("--out", self.out, DEMO_OUTPUTS, self.force)
 
 
 def run_demo(settings: DemoSettings) -> int:

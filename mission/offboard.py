@@ -50,6 +50,7 @@ from autopilot.modes import FlightMode
 from mission.files import GLOBAL_FRAMES
 from mission.files import Mission as MissionFile
 from mission.link import LinkError, Message, VehicleLink, mavlink
+from navstack import checks
 from policy.actions import action_to_setpoint
 from policy.observation import build_observation, distance_normaliser_m
 from policy.policy_file import Policy
@@ -499,9 +500,11 @@ def mission_goals(mission: MissionFile, link: VehicleLink, aerial: bool) -> list
     else:
         geo, offset = GeoReference(), np.zeros(3)
     goals = []
-    for goal in mission.to_goals(geo):
+    for number, goal in enumerate(mission.to_goals(geo), start=1):
         local = goal + offset
-        if not aerial or math.isnan(local[2]):
+        if aerial and math.isnan(local[2]):
+            raise ValueError(f"{mission.source}: goal {number}: a copter's goal needs an altitude")
+        if not aerial:
             local[2] = 0.0
         goals.append(local)
     if not goals:
@@ -532,17 +535,19 @@ class FlySettings:
 
     def __post_init__(self) -> None:
         if bool(self.goals) == (self.mission is not None):
-            raise ValueError("give goals or a mission file, one of them")
+            raise ValueError("give --goal or --mission, one of them")
+        checks.mavlink_url("--connect", self.connect)
+        checks.readable_file("--policy", self.policy)
+        if self.mission is not None:
+            checks.readable_file("--mission", self.mission)
         for goal in self.goals:
-            parse_goal(goal, aerial=False)  # the numbers now; a copter's altitude in flight
-        if self.takeoff_alt_m is not None and not (
-            math.isfinite(self.takeoff_alt_m) and self.takeoff_alt_m > 0
-        ):
-            raise ValueError(f"the takeoff height must be positive, got {self.takeoff_alt_m}")
-        if not self.heartbeat_timeout_s > 0:
-            raise ValueError(
-                f"the heartbeat timeout must be positive, got {self.heartbeat_timeout_s}"
-            )
+            try:
+                parse_goal(goal, aerial=False)  # the numbers now; a copter's altitude in flight
+            except ValueError as exc:
+                raise checks.OptionError(f"--{exc}") from None
+        if self.takeoff_alt_m is not None:
+            checks.positive("--takeoff-alt", self.takeoff_alt_m)
+        checks.positive("--heartbeat-timeout", self.heartbeat_timeout_s)
 
 
 def _interrupt(signum: int, frame: Any) -> None:

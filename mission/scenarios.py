@@ -39,11 +39,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.modes import VehicleKind
-from mission.bundled import bundled_policies, bundled_policy
+from mission.bundled import bundled_policies, bundled_policy, bundled_scenarios
 from mission.files.fields import Fields
 from mission.link import VehicleLink
 from mission.offboard import ControllerSettings, FlightReport, OffboardController
 from mission.sitl_process import running_sitl
+from navstack import checks
 from policy.policy_file import Policy, load_policy
 from policy.tasks import TASKS, TaskSpec
 from sitl.vehicle import default_body_radius_m
@@ -229,6 +230,40 @@ def load_scenario(path: Path) -> Scenario:
         criteria=criteria,
         source=path,
     )
+
+
+SCENARIO_OUTPUTS = ("sitl-*.log", "params-*.json")
+"""What a scenario's run writes into its work directory (:func:`running_sitl`)."""
+
+
+@dataclass(frozen=True)
+class MissionTestSettings:
+    """One ``navstack mission-test``: scenario files and where their runs go.
+
+    Attributes:
+        scenarios: the scenario files; none: the bundled ones.
+        out: each scenario runs in ``out/<its name>``.
+        force: run into directories that hold an earlier run's files
+            (:data:`SCENARIO_OUTPUTS`), which are refused otherwise.
+
+    Every scenario file is read (:func:`load_scenario`) and the output directories are
+    checked on construction: a bad one raises ValueError, before any flight.
+    """
+
+    scenarios: tuple[Path, ...] = ()
+    out: Path = Path("navstack-mission-test")
+    force: bool = False
+    loaded: tuple[Scenario, ...] = field(init=False, compare=False, repr=False)
+    """The scenarios, read."""
+
+    def __post_init__(self) -> None:
+        for path in self.scenarios:
+            checks.readable_file("scenario", path)
+        loaded = tuple(load_scenario(path) for path in self.scenarios or bundled_scenarios())
+        object.__setattr__(self, "loaded", loaded)
+        checks.output_dir("--out", self.out, (), self.force)
+        for scenario in loaded:
+            checks.output_dir("--out", self.out / scenario.name, SCENARIO_OUTPUTS, self.force)
 
 
 def run_scenario(

@@ -7,21 +7,29 @@ settings object of the package that does the work (:class:`policy.train.TrainSet
 :class:`policy.study.StudySettings`, :class:`policy.evaluate.EvalSettings`,
 :class:`mission.offboard.FlySettings`, :class:`sitl.server.SitlSettings`,
 :class:`mission.demo.DemoSettings`), which refuses a bad value before anything runs, and
-hands it over; so this file stays a table of contents. The commands whose options need no
-check beyond their types (``worlds``, ``simcheck``, ``export``, ``mission-test``) pass
-them on as they are.
+hands it over; so this file stays a table of contents. ``mission-test`` has
+:class:`mission.scenarios.MissionTestSettings`; the few options of ``worlds``,
+``simcheck`` and ``export`` are checked here, with the same checks (:mod:`navstack.checks`).
+
+Every command-line error is one line on stderr, ``navstack COMMAND: what is wrong``, naming
+the option and what it accepts, and exit status 2 (docs/errors.md); Ctrl-C ends a command
+with one line and exit status 130.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import shlex
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from autopilot.modes import VehicleKind
+from autopilot.params import ParamError
 from mission.bundled import bundled_policies, bundled_policy
+from navstack import checks
 from policy.envs import EVAL_FIDELITIES, FIDELITIES
 from policy.evaluate import PROCEDURES
 from policy.precision import HIDDEN_MATMULS
@@ -36,10 +44,38 @@ BUNDLED_POLICIES = bundled_policies()
 POLICY_HELP = f"a policy file (.pt), or {' / '.join(BUNDLED_POLICIES)} for a bundled one"
 
 
-def _refuse(command: str, exc: Exception, exit_code: int = 2) -> int:
-    """Say why ``navstack COMMAND`` does not run; its exit code."""
+EXIT_USAGE = 2
+"""A command-line error: a bad option, a file that cannot be used, an earlier run in the way."""
+EXIT_INTERRUPTED = 130
+"""Ctrl-C (SIGINT), as a shell reports a process it ended."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``navstack COMMAND: --option: what is wrong``."""
+
+    def error(self, message: str) -> NoReturn:
+        message = re.sub(r"^argument ([^:]+): ", r"\1: ", message)
+        self.exit(EXIT_USAGE, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _refuse(command: str, exc: Exception) -> int:
+    """Say why ``navstack COMMAND`` does not run, on one line; exit status 2."""
     print(f"navstack {command}: {exc}", file=sys.stderr)
-    return exit_code
+    return EXIT_USAGE
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
 def _worlds_list(args: argparse.Namespace) -> int:
@@ -52,7 +88,14 @@ def _worlds_list(args: argparse.Namespace) -> int:
 def _worlds_show(args: argparse.Namespace) -> int:
     from sitl.plot import world_picture
 
-    world = load_world(args.name)
+    try:
+        checks.at_least("--pairs", args.pairs, 0)
+        checks.at_least("--seed", args.seed, 0)
+        if args.png:
+            checks.writable_file("--png", args.png)
+        world = load_world(args.name)
+    except ValueError as exc:
+        return _refuse("worlds show", exc)
     print(world.to_toml(), end="")
     if args.png:
         world_picture(world, args.png, pairs=args.pairs, seed=args.seed)
@@ -63,16 +106,21 @@ def _worlds_show(args: argparse.Namespace) -> int:
 def _simcheck(args: argparse.Namespace) -> int:
     from sitl.simcheck import run_simcheck
 
+    try:
+        checks.at_least("--seed", args.seed, 0)
+    except ValueError as exc:
+        return _refuse("simcheck", exc)
     return run_simcheck(seed=args.seed)
 
 
 def _speedup(text: str) -> float | None:
+    """A positive number, or ``max`` (as fast as possible: ``None``)."""
     if text == "max":
         return None
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError("speedup must be positive or 'max'")
-    return value
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'max', got {text!r}") from None
 
 
 def _policy_file(text: str) -> Path:
@@ -86,7 +134,7 @@ def _pair(text: str) -> tuple[float, float]:
     try:
         north, east = (float(part) for part in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError("expected N,E") from None
+        raise argparse.ArgumentTypeError(f"expected N,E (two numbers), got {text!r}") from None
     return north, east
 
 
@@ -94,9 +142,9 @@ def _home(text: str) -> tuple[float, float, float]:
     try:
         lat, lon, alt = (float(part) for part in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError("expected LAT,LON,ALT") from None
-    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-        raise argparse.ArgumentTypeError(f"{text}: latitude or longitude out of range")
+        raise argparse.ArgumentTypeError(
+            f"expected LAT,LON,ALT (three numbers), got {text!r}"
+        ) from None
     return lat, lon, alt
 
 
@@ -135,7 +183,7 @@ def _command_line() -> str:
 
 def _train(args: argparse.Namespace) -> int:
     from policy.precision import matmul_overrides
-    from policy.train import TrainSettings, train
+    from policy.train import TrainingInterrupted, TrainSettings, train
 
     episodes = args.episodes
     if episodes is None and args.steps is None:
@@ -158,8 +206,15 @@ def _train(args: argparse.Namespace) -> int:
             protocol=args.protocol,
         )
         result = train(settings, out, resume=args.resume is not None, command=_command_line())
-    except ValueError as exc:  # bad settings, or a resume with other settings than the run's
-        return _refuse("train", exc)
+    except TrainingInterrupted as stop:
+        print(
+            f"navstack train: interrupted; {out} resumes from its checkpoint at episode "
+            f"{stop.checkpoints[0]} (the same options with --resume {out})",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    except (ValueError, FileExistsError) as exc:  # bad settings, no run to resume, a run in
+        return _refuse("train", exc)  # the way, a resume with other settings than the run's
     print(
         f"trained {result.episodes} episodes, {result.env_steps} env steps, "
         f"{result.learning_steps} learning steps in {result.wall_s:.0f} s "
@@ -186,11 +241,12 @@ def _eval(args: argparse.Namespace) -> int:
             out=args.out,
             protocol=args.protocol,
             procedure=args.procedure,
+            force=args.force,
         )
         policy = load_policy(settings.policy, protocol=settings.protocol)
+        world = settings.world_for(policy)
     except (ValueError, PolicyFileError) as exc:
         return _refuse("eval", exc)
-    world = settings.world or policy.spec.default_world
     out = settings.out
     if settings.fidelity == "sitl":
         import tempfile
@@ -219,11 +275,17 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from policy.policy_file import PolicyFileError, export_torchscript, load_policy
+    from policy.policy_file import export_torchscript, load_policy
 
     try:
+        checks.readable_file("--policy", args.policy)
+        checks.writable_file("--out", args.out)
+        if args.out.exists() and not args.force:
+            raise checks.OptionError(
+                f"--out {args.out} exists (an earlier export?); pass --force to overwrite it"
+            )
         policy = load_policy(args.policy)
-    except PolicyFileError as exc:
+    except ValueError as exc:  # PolicyFileError among them
         return _refuse("export", exc)
     export_torchscript(policy, args.out)
     print(f"TorchScript module written to {args.out}")
@@ -231,7 +293,7 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _fly(args: argparse.Namespace) -> int:
-    from mission.offboard import EXIT_REFUSED, FlySettings, run_fly
+    from mission.offboard import FlySettings, run_fly
 
     try:
         settings = FlySettings(
@@ -243,7 +305,7 @@ def _fly(args: argparse.Namespace) -> int:
             heartbeat_timeout_s=args.heartbeat_timeout,
         )
     except ValueError as exc:
-        return _refuse("fly", exc, EXIT_REFUSED)
+        return _refuse("fly", exc)
     return run_fly(settings)
 
 
@@ -251,7 +313,7 @@ def _demo(args: argparse.Namespace) -> int:
     from mission.demo import DemoSettings, run_demo
 
     try:
-        settings = DemoSettings(VehicleKind(args.vehicle), args.out, args.speedup)
+        settings = DemoSettings(VehicleKind(args.vehicle), args.out, args.speedup, args.force)
     except ValueError as exc:
         return _refuse("demo", exc)
     return run_demo(settings)
@@ -276,7 +338,7 @@ def _etas(text: str) -> tuple[int, ...]:
 
 
 def _positive(text: str) -> int:
-    value = int(text)
+    value = _integer(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
@@ -306,6 +368,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             address=args.address,
             progress=not args.no_progress,
             results=args.results,
+            force=args.force,
         )
         # Shell-quoted, so that the report's command can be run again as it stands.
         result = run_study(settings, command=shlex.join(["navstack", *sys.argv[1:]]))
@@ -319,16 +382,14 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _mission_test(args: argparse.Namespace) -> int:
-    from mission.bundled import bundled_scenarios
-    from mission.scenarios import ScenarioError, load_scenario, run_scenario
+    from mission.scenarios import MissionTestSettings, run_scenario
 
-    paths = args.scenarios or bundled_scenarios()
     try:
-        scenarios = [load_scenario(Path(p)) for p in paths]
-    except (ScenarioError, OSError) as exc:
+        settings = MissionTestSettings(tuple(args.scenarios), args.out, args.force)
+    except ValueError as exc:  # ScenarioError among them
         return _refuse("mission-test", exc)
     results = []
-    for scenario in scenarios:
+    for scenario in settings.loaded:
         print(f"--- {scenario.name}")
         results.append(run_scenario(scenario, args.out / scenario.name))
     print("---")
@@ -339,8 +400,11 @@ def _mission_test(args: argparse.Namespace) -> int:
     return 0 if passed == len(results) else 1
 
 
+FORCE_HELP = "overwrite an earlier run's files there (refused otherwise)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="navstack",
         description="MAVLink drone and rover stack with a TD3 (η-delayed) offboard policy.",
     )
@@ -353,8 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
     show = worlds_commands.add_parser("show", help="print a world file, optionally draw it")
     show.add_argument("name", help="a shipped world's name or a world file's path")
     show.add_argument("--png", type=Path, help="write a top-down picture here")
-    show.add_argument("--pairs", type=int, default=12, help="start/goal pairs to draw")
-    show.add_argument("--seed", type=int, default=0, help="seed for the start/goal sample")
+    show.add_argument("--pairs", type=_integer, default=12, help="start/goal pairs to draw")
+    show.add_argument("--seed", type=_integer, default=0, help="seed for the start/goal sample")
     show.set_defaults(handler=_worlds_show)
 
     sitl = commands.add_parser(
@@ -362,22 +426,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sitl.add_argument("--vehicle", choices=VEHICLES, default=VehicleKind.COPTER.value)
     sitl.add_argument("--world", default=None, help="world name or file (default per vehicle)")
-    sitl.add_argument("--instance", type=int, default=0, help="PX4 instance: sysid I+1, ports")
+    sitl.add_argument("--instance", type=_integer, default=0, help="PX4 instance: sysid I+1, ports")
     sitl.add_argument(
         "--speedup", type=_speedup, default=1.0, help="sim seconds per wall second, or 'max'"
     )
     sitl.add_argument("--home", type=_home, help="LAT,LON,ALT of the local origin")
-    sitl.add_argument("--seed", type=int, default=0)
+    sitl.add_argument("--seed", type=_integer, default=0)
     sitl.add_argument("--start", type=_pair, help="N,E start position in the world [m]")
     sitl.add_argument("--signing-key", type=Path, help="32 raw bytes or 64 hex characters")
     sitl.add_argument("--tlog", type=Path, help="log every frame to this .tlog")
-    sitl.add_argument("--tcp-port", type=int, help="also serve TCP here (e.g. 5760)")
-    sitl.add_argument("--gcs-port", type=int, help="ground-station port (default 14550)")
-    sitl.add_argument("--offboard-port", type=int, help="offboard port (default 14540+I)")
+    sitl.add_argument("--tcp-port", type=_integer, help="also serve TCP here (e.g. 5760)")
+    sitl.add_argument("--gcs-port", type=_integer, help="ground-station port (default 14550)")
+    sitl.add_argument("--offboard-port", type=_integer, help="offboard port (default 14540+I)")
     sitl.add_argument("--host", default="127.0.0.1", help="address to bind and send to")
     sitl.add_argument("--params", type=Path, help="parameter file (default per instance)")
     sitl.add_argument("--ground-truth", action="store_true", help="stream SIM_STATE")
-    sitl.add_argument("--duration", type=float, help="stop after this much sim time [s]")
+    sitl.add_argument("--duration", type=_number, help="stop after this much sim time [s]")
     sitl.add_argument(
         "--protocol", choices=PROTOCOLS, default="navstack",
         help="whose LIDAR layout the vehicle carries (docs/protocols.md)",
@@ -395,8 +459,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--goal", action="append", help="X,Y[,Z]: north, east, altitude above home [m]"
     )
     goals.add_argument("--mission", type=Path, help="a .plan, QGC WPL 110 or TOML goal file")
-    fly.add_argument("--takeoff-alt", type=float, help="[m] (default: the first goal's)")
-    fly.add_argument("--heartbeat-timeout", type=float, default=30.0, help="[s]")
+    fly.add_argument("--takeoff-alt", type=_number, help="[m] (default: the first goal's)")
+    fly.add_argument("--heartbeat-timeout", type=_number, default=30.0, help="[s]")
     fly.set_defaults(handler=_fly)
 
     demo = commands.add_parser(
@@ -404,7 +468,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--vehicle", choices=VEHICLES, default=VehicleKind.COPTER.value)
     demo.add_argument("--out", type=Path, default=Path("navstack-demo"), help="output folder")
-    demo.add_argument("--speedup", type=float, help="sim seconds per wall second (default 10)")
+    demo.add_argument("--speedup", type=_number, help="sim seconds per wall second (default 10)")
+    demo.add_argument("--force", action="store_true", help=FORCE_HELP)
     demo.set_defaults(handler=_demo)
 
     mission_test = commands.add_parser(
@@ -414,18 +479,23 @@ def build_parser() -> argparse.ArgumentParser:
         "scenarios", nargs="*", type=Path, help="scenario files (default: the bundled ones)"
     )
     mission_test.add_argument("--out", type=Path, default=Path("navstack-mission-test"))
+    mission_test.add_argument("--force", action="store_true", help=FORCE_HELP)
     mission_test.set_defaults(handler=_mission_test)
 
     train = commands.add_parser("train", help="train a TD3 agent with η-delayed updates")
     train.add_argument("--robot", choices=tuple(TASKS), required=True)
-    train.add_argument("--eta", type=int, required=True, help="policy delay η (paper: 2, 4, 8)")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument(
+        "--eta", type=_integer, required=True, help="policy delay η (paper: 2, 4, 8)"
+    )
+    train.add_argument("--seed", type=_integer, default=0)
     budget = train.add_mutually_exclusive_group()
     paper_budgets = " / ".join(str(n) for n in PAPER_EPISODES.values())
     budget.add_argument(
-        "--episodes", type=int, help=f"training episodes (default: the paper's {paper_budgets})"
+        "--episodes",
+        type=_integer,
+        help=f"training episodes (default: the paper's {paper_budgets})",
     )
-    budget.add_argument("--steps", type=int, help="environment steps (ends the episode)")
+    budget.add_argument("--steps", type=_integer, help="environment steps (ends the episode)")
     train.add_argument("--world", help="training world (default: the task's)")
     train.add_argument("--fidelity", choices=FIDELITIES, default="fast")
     train.add_argument(
@@ -434,15 +504,15 @@ def build_parser() -> argparse.ArgumentParser:
         "(docs/protocols.md)",
     )  # fmt: skip
     train.add_argument("--preset", help="TD3 preset (default: the robot's under the protocol)")
-    train.add_argument("--checkpoint-every", type=int, default=25, help="episodes")
-    train.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    train.add_argument("--checkpoint-every", type=_integer, default=25, help="episodes")
+    train.add_argument("--threads", type=_integer, help="torch threads (default: torch's)")
     train.add_argument(
         "--hidden-matmul", choices=HIDDEN_MATMULS, default="float32",
         help="hidden layers' matmul operands in the learning step (bfloat16: faster, "
         "docs/policy.md)",
     )  # fmt: skip
     train.add_argument(
-        "--envs", type=int, default=1,
+        "--envs", type=_integer, default=1,
         help="fast envs stepped together per run (default 1, the paper's protocol)",
     )  # fmt: skip
     where = train.add_mutually_exclusive_group(required=True)
@@ -453,12 +523,12 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("eval", help="evaluate a policy on fixed seeded episodes")
     evaluate.add_argument("--policy", type=_policy_file, required=True, help=POLICY_HELP)
     evaluate.add_argument("--world", help="world (default: the task's training world)")
-    evaluate.add_argument("--episodes", type=int, default=100)
+    evaluate.add_argument("--episodes", type=_integer, default=100)
     evaluate.add_argument(
         "--fidelity", choices=EVAL_FIDELITIES, default="fast",
         help="sitl: the offboard controller against navstack sitl over MAVLink",
     )  # fmt: skip
-    evaluate.add_argument("--speedup", type=float, default=10.0, help="SITL speed-up")
+    evaluate.add_argument("--speedup", type=_number, default=10.0, help="SITL speed-up")
     evaluate.add_argument(
         "--protocol", choices=PROTOCOLS,
         help="refuse a policy trained for another protocol (default: the policy's own)",
@@ -468,8 +538,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="deterministic: the policy alone on --episodes; authors: the authors' test, 120 "
         "episodes with their exploration noise on, the last 99 counted (fast or full)",
     )  # fmt: skip
-    evaluate.add_argument("--seed", type=int, default=0, help="seed of the episode list")
+    evaluate.add_argument("--seed", type=_integer, default=0, help="seed of the episode list")
     evaluate.add_argument("--out", type=Path, help="write JSON, markdown and pictures here")
+    evaluate.add_argument("--force", action="store_true", help=FORCE_HELP)
     evaluate.set_defaults(handler=_eval)
 
     reproduce = commands.add_parser(
@@ -533,17 +604,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep each finished run's small results here (episodes, evaluations; no "
         "weights) and resume from the runs found here (a directory to commit)",
     )  # fmt: skip
+    reproduce.add_argument(
+        "--force", action="store_true",
+        help="replace another study (other settings) in --out: its files are removed first",
+    )  # fmt: skip
     reproduce.set_defaults(handler=_reproduce)
 
     export = commands.add_parser("export", help="export a policy file to TorchScript")
     export.add_argument("--policy", type=_policy_file, required=True, help=POLICY_HELP)
     export.add_argument("--out", type=Path, required=True, help="the .ts file to write")
+    export.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     export.set_defaults(handler=_export)
 
     simcheck = commands.add_parser(
         "simcheck", help="a short open-loop copter flight and rover drive in the simulator"
     )
-    simcheck.add_argument("--seed", type=int, default=0)
+    simcheck.add_argument("--seed", type=_integer, default=0)
     simcheck.set_defaults(handler=_simcheck)
     return parser
 
@@ -551,8 +627,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     handler: Handler = args.handler
+    command = args.command if args.command != "worlds" else f"worlds {args.worlds_command}"
     try:
         return handler(args)
-    except (WorldError, FileExistsError) as exc:
-        print(f"navstack: {exc}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        print(f"navstack {command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (checks.OptionError, WorldError, ParamError, FileExistsError) as exc:
+        return _refuse(command, exc)

@@ -27,13 +27,14 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from navstack import checks
 from navstack.seeding import rng_stream
 from policy.envs import EVAL_FIDELITIES, EvalFidelity, Fidelity
 from policy.policy_file import Policy
 from policy.stats import mean_std, wilson_interval
 from policy.tasks import PROTOCOLS, Outcome, Protocol
 from policy.train import make_env
-from sitl.world import World, load_world
+from sitl.world import World, WorldError, load_world
 
 OUTCOME_COLOURS = {
     Outcome.SUCCESS: "#2ca02c",
@@ -45,6 +46,9 @@ OUTCOME_COLOURS = {
 
 PROCEDURES = ("deterministic", "authors")
 """The evaluation procedures of :class:`EvalSettings`."""
+EVAL_OUTPUTS = ("eval.json", "eval.md", "trajectories.npz", "trajectories.png", "sitl")
+"""What an evaluation writes into its ``--out`` (:func:`write_report`; ``sitl``: the SITL
+level's logs)."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,11 @@ class EvalSettings:
         procedure: ``"deterministic"`` (navstack's: the policy without noise, every
             episode counted) or ``"authors"`` (the authors' test, :func:`authors_test`;
             fast and full fidelity).
+        force: write into an ``out`` that holds an earlier evaluation's files
+            (:data:`EVAL_OUTPUTS`), which are refused otherwise.
+
+    Every value (the files and directories too) is checked on construction: a bad one
+    raises ValueError naming its option, before any episode runs.
     """
 
     policy: Path
@@ -75,20 +84,41 @@ class EvalSettings:
     out: Path | None = None
     protocol: Protocol | None = None
     procedure: str = "deterministic"
+    force: bool = False
 
     def __post_init__(self) -> None:
-        if self.episodes < 1:
-            raise ValueError(f"episodes must be at least 1, got {self.episodes}")
+        checks.at_least("--episodes", self.episodes, 1)
         if self.fidelity not in EVAL_FIDELITIES:
-            raise ValueError(f"fidelity must be one of {EVAL_FIDELITIES}, got {self.fidelity!r}")
-        if self.fidelity == "sitl" and not (math.isfinite(self.speedup) and self.speedup > 0):
-            raise ValueError(f"speedup must be positive, got {self.speedup}")
+            raise checks.refuse("--fidelity", " or ".join(EVAL_FIDELITIES), self.fidelity)
+        if self.fidelity == "sitl":
+            checks.positive("--speedup", self.speedup)
+        checks.at_least("--seed", self.seed, 0)
         if self.protocol is not None and self.protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+            raise checks.refuse("--protocol", " or ".join(PROTOCOLS), self.protocol)
         if self.procedure not in PROCEDURES:
-            raise ValueError(f"procedure must be one of {PROCEDURES}, got {self.procedure!r}")
+            raise checks.refuse("--procedure", " or ".join(PROCEDURES), self.procedure)
         if self.procedure == "authors" and self.fidelity == "sitl":
-            raise ValueError("the authors' test procedure runs at fast or full fidelity")
+            raise ValueError("--procedure authors runs at --fidelity fast or full")
+        checks.readable_file("--policy", self.policy)
+        if self.world is not None:
+            try:
+                load_world(self.world)
+            except WorldError as exc:
+                raise checks.OptionError(f"--world: {exc}") from None
+        if self.out is not None:
+            checks.output_dir("--out", self.out, EVAL_OUTPUTS, self.force)
+
+    def world_for(self, policy: Policy) -> str:
+        """The world ``policy`` is evaluated in: ``world``, or its task's default; a world
+        of another robot is refused (ValueError)."""
+        world = self.world or policy.spec.default_world
+        robot = load_world(world).robot
+        if robot != policy.robot:
+            raise checks.OptionError(
+                f"--world {world} is a world of the {robot} robot; the policy flies the "
+                f"{policy.robot} task"
+            )
+        return world
 
 
 def episode_seeds(seed: int, episodes: int) -> list[int]:

@@ -12,7 +12,8 @@ step once ``learning_starts`` transitions are stored, episodes until the budget 
 - ``tensorboard/``: the same per episode, and the losses, as TensorBoard scalars;
 - ``checkpoint.pt``: everything an exact resume needs (agent with replay buffer,
   optimisers and generators, the env's random streams, the counters and moving windows),
-  written atomically every ``checkpoint_every`` episodes and at the end;
+  written atomically when the run starts, every ``checkpoint_every`` episodes and at the
+  end;
 - ``best_actor.pt``: the actor with the best 100-episode moving-average reward, saved
   when that average improves (the authors' selection), and ``final_actor.pt``: the last
   one; both policy files (:mod:`policy.policy_file`).
@@ -20,7 +21,11 @@ step once ``learning_starts`` transitions are stored, episodes until the budget 
 Resume (``resume=True``) continues from the checkpoint at an episode boundary: the CSV is
 cut back to the checkpoint's episode and the run goes on as if never interrupted — the
 same transitions, updates and weights, bit for bit, on the same machine and thread count.
-The budget may be raised on resume; the other settings must be the same.
+The budget may be raised on resume; the other settings must be the same. A directory
+without a run to resume (none, no ``settings.json`` or no checkpoint), a damaged
+checkpoint and other settings are refused before anything in it changes; a new run
+refuses a directory that already holds a run's files. Ctrl-C (SIGINT) ends training with
+:class:`TrainingInterrupted`, the directory resuming from its last checkpoint.
 """
 
 from __future__ import annotations
@@ -33,19 +38,21 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from policy.envs import AerialNavEnv, Fidelity, TerrestrialNavEnv
+from navstack import checks
+from policy.envs import FIDELITIES, AerialNavEnv, Fidelity, TerrestrialNavEnv
 from policy.fast_env import FastNavVectorEnv
 from policy.policy_file import TrainingRecord, atomic_save, git_commit, save_policy
 from policy.presets import check_preset, default_preset, preset
-from policy.tasks import Outcome, Protocol, Robot, TaskSpec, task
+from policy.tasks import PROTOCOLS, TASKS, Outcome, Protocol, Robot, TaskSpec, task
 from policy.td3 import TD3, TD3Batch, TD3Config
-from sitl.world import World, load_world
+from sitl.world import World, WorldError, load_world
 
 CSV_FIELDS = (
     "episode",
@@ -61,6 +68,22 @@ CSV_FIELDS = (
 )
 MOVING_WINDOW = 100
 """Episodes in the moving averages (the authors' best-checkpoint window)."""
+CHECKPOINT_NAME = "checkpoint.pt"
+RUN_FILES = ("settings.json", "episodes.csv", CHECKPOINT_NAME, "best_actor.pt",
+             "final_actor.pt", "tensorboard")  # fmt: skip
+"""What a run directory holds (the module docstring): a new run starts where none is."""
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped training; each run resumes from its last checkpoint.
+
+    Attributes:
+        checkpoints: the episode of each run's last checkpoint, in the order of the runs.
+    """
+
+    def __init__(self, checkpoints: list[int]) -> None:
+        super().__init__(f"interrupted; runs resume from episodes {checkpoints}")
+        self.checkpoints = checkpoints
 
 
 def is_new_best(episodes_in_window: int, moving_reward: float, best: float) -> bool:
@@ -109,19 +132,42 @@ class TrainSettings:
     protocol: Protocol = "navstack"
 
     def __post_init__(self) -> None:
-        task(self.robot, self.protocol)  # a known robot and protocol
+        if self.robot not in TASKS:
+            raise checks.refuse("--robot", " or ".join(TASKS), self.robot)
+        if self.protocol not in PROTOCOLS:
+            raise checks.refuse("--protocol", " or ".join(PROTOCOLS), self.protocol)
+        if self.fidelity not in FIDELITIES:
+            raise checks.refuse("--fidelity", " or ".join(FIDELITIES), self.fidelity)
         if (self.episodes is None) == (self.steps is None):
-            raise ValueError("give exactly one budget: episodes or steps")
-        if (self.episodes or self.steps or 0) < 1:
-            raise ValueError("the budget must be at least 1")
-        if self.eta < 1 or self.checkpoint_every < 1 or self.envs < 1:
-            raise ValueError("eta, checkpoint_every and envs must be at least 1")
+            raise ValueError("give exactly one budget: --episodes or --steps")
+        for option, value in (("--episodes", self.episodes), ("--steps", self.steps),
+                              ("--eta", self.eta), ("--checkpoint-every", self.checkpoint_every),
+                              ("--envs", self.envs), ("--threads", self.threads)):  # fmt: skip
+            if value is not None:
+                checks.at_least(option, value, 1)
+        checks.at_least("--seed", self.seed, 0)
         if self.envs > 1 and self.fidelity != "fast":
-            raise ValueError("several envs per run need fidelity 'fast'")
-        if self.envs > 1 and self.td3_config().noise_free_every:
-            raise ValueError("noise-free episodes need one env per run")
+            raise ValueError("several --envs per run need --fidelity fast")
         if self.preset is not None:
-            check_preset(self.preset)
+            try:
+                check_preset(self.preset)
+            except ValueError as exc:
+                raise checks.OptionError(f"--{exc}") from None
+        if self.envs > 1 and self.td3_config().noise_free_every:
+            raise ValueError("noise-free episodes (the preset's) need one env per run: --envs 1")
+        try:
+            world = self.loaded_world
+        except WorldError as exc:
+            raise checks.OptionError(f"--world: {exc}") from None
+        if world.robot != self.robot:
+            raise checks.OptionError(
+                f"--world {world.name} is a world of the {world.robot} robot, not {self.robot}"
+            )
+
+    @cached_property
+    def loaded_world(self) -> World:
+        """The training world."""
+        return load_world(self.world_name())
 
     @property
     def spec(self) -> TaskSpec:
@@ -328,7 +374,7 @@ class _Member:
         self.command, self.commit = command, commit
         self.spec = settings.spec
         self.config = config = settings.td3_config()
-        world = load_world(settings.world_name())
+        world = settings.loaded_world
         self.loop: _SingleEnvLoop | _VectorEnvLoop = (
             _SingleEnvLoop(settings, world)
             if settings.envs == 1
@@ -337,17 +383,19 @@ class _Member:
         self.agent = TD3(self.loop.observation_space, self.loop.action_space, config)
         self.run = _Run()
         settings_path = out_dir / "settings.json"
-        checkpoint_path = out_dir / "checkpoint.pt"
+        checkpoint_path = out_dir / CHECKPOINT_NAME
+        state: dict[str, Any] | None = None
         if resume and checkpoint_path.exists():
             _check_same_run(settings_path, settings)
-            # Our own file, with numpy generator states in it: not a weights-only load.
-            state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-            self.agent.load_state_dict(state["agent"])
-            self.run.load_state_dict(state["run"])
+            state = _load_checkpoint(checkpoint_path, self.agent, self.run)
             _truncate_csv(out_dir / "episodes.csv", self.run.episodes)
-        elif settings_path.exists() and not resume:
-            raise FileExistsError(f"{out_dir} already holds a run; pass resume to continue it")
+        else:
+            _check_new_run(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
+        self.checkpoint_episodes = self.run.episodes
+        if state is None:  # a run stopped before its first checkpoint resumes from here
+            atomic_save({"agent": self.agent.state_dict(), "loop": None,
+                         "run": self.run.state_dict()}, checkpoint_path)  # fmt: skip
         record = {"settings": dataclasses.asdict(settings), "td3": dataclasses.asdict(config)}
         settings_path.write_text(json.dumps(record, indent=2) + "\n")
         from torch.utils.tensorboard import SummaryWriter
@@ -355,14 +403,14 @@ class _Member:
         self.writer = SummaryWriter(str(out_dir / "tensorboard"), purge_step=self.run.episodes)
         self.csv_file = (out_dir / "episodes.csv").open("a", newline="")
         self.rows = csv.DictWriter(self.csv_file, fieldnames=CSV_FIELDS)
-        if self.run.episodes == 0:
+        if self.csv_file.tell() == 0:
             self.rows.writeheader()
         self.done = _budget_spent(settings, self.run.episodes, self.agent.env_steps)
         self.updates_at_start = self.agent.learning_steps
         self.wall_at_start = self.run.wall_s
         self.metrics: dict[str, float] = {}
         self.ended: list[_Episode] = []
-        if self.run.episodes == 0:
+        if state is None or state["loop"] is None:
             self.loop.start(settings.seed)
         else:
             self.loop.restore(state["loop"])
@@ -440,7 +488,8 @@ class _Member:
             "loop": self.loop.snapshot(),
             "run": self.run.state_dict(),
         }
-        atomic_save(state, self.out_dir / "checkpoint.pt")
+        atomic_save(state, self.out_dir / CHECKPOINT_NAME)
+        self.checkpoint_episodes = self.run.episodes
 
     def save_actor(self, selection: str) -> None:
         s, run = self.settings, self.run
@@ -496,9 +545,16 @@ def train(
     """Train (or resume) one run into ``out_dir`` (see the module docstring).
 
     Raises:
-        FileExistsError: ``out_dir`` already holds a run and ``resume`` is false.
-        ValueError: on resume, the settings differ from the run's (other than a budget).
+        FileExistsError: ``out_dir`` is a file, or holds a run and ``resume`` is false.
+        ValueError: on resume, ``out_dir`` holds no run to resume (:func:`check_resumable`),
+            its checkpoint is damaged, or the settings differ from the run's (other than a
+            budget); nothing in ``out_dir`` is changed.
+        TrainingInterrupted: Ctrl-C; ``out_dir`` resumes from its last checkpoint.
     """
+    if resume:
+        check_resumable(Path(out_dir))
+    else:
+        _check_new_run(Path(out_dir))
     return train_group([settings], [out_dir], resume=resume, command=command,
                        progress=progress)[0]  # fmt: skip
 
@@ -545,6 +601,8 @@ def train_group(
                 if finished:
                     active = [m for m in active if not m.done]
                     break
+    except KeyboardInterrupt:
+        raise TrainingInterrupted([m.checkpoint_episodes for m in members]) from None
     finally:
         if bar is not None:
             bar.close()
@@ -616,8 +674,55 @@ def _show_progress(bar: Any, members: list[_Member], started: float) -> None:
     bar.refresh()
 
 
+def check_resumable(out_dir: Path) -> None:
+    """Refuse (ValueError) to resume ``out_dir`` unless it holds a run to resume: the
+    directory, its ``settings.json`` and its checkpoint."""
+    if not out_dir.exists():
+        raise ValueError(f"--resume {out_dir}: no such directory (start a run with --out)")
+    if not out_dir.is_dir():
+        raise ValueError(f"--resume {out_dir}: not a directory")
+    for name in ("settings.json", CHECKPOINT_NAME):
+        if not (out_dir / name).is_file():
+            raise ValueError(f"--resume {out_dir}: no {name}, so no run to resume there")
+
+
+def _check_new_run(out_dir: Path) -> None:
+    """Refuse a directory a new run cannot start in: a file, or one holding a run's files."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise FileExistsError(f"{out_dir} is a file, not a run directory")
+    held = sorted(name for name in RUN_FILES if (out_dir / name).exists())
+    if held:
+        raise FileExistsError(
+            f"{out_dir} already holds a run ({', '.join(held)}): continue it with --resume, "
+            "or choose another --out"
+        )
+
+
+def _load_checkpoint(path: Path, agent: TD3, run: _Run) -> dict[str, Any]:
+    """Restore ``agent`` and ``run`` from a checkpoint; ValueError for a file that is not a
+    whole checkpoint (the directory is left as it is)."""
+    try:
+        # Our own file, with numpy generator states in it: not a weights-only load.
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        if not isinstance(state, dict) or "loop" not in state:
+            raise TypeError("no checkpoint entries")
+        agent.load_state_dict(state["agent"])
+        run.load_state_dict(state["run"])
+    except Exception as exc:  # torch raises many types for a damaged or foreign file
+        raise ValueError(
+            f"{path}: damaged or not a checkpoint of this run ({type(exc).__name__}); "
+            "nothing was changed"
+        ) from None
+    return state
+
+
 def _check_same_run(settings_path: Path, settings: TrainSettings) -> None:
-    saved = json.loads(settings_path.read_text())["settings"]
+    try:
+        saved = json.loads(settings_path.read_text())["settings"]
+        if not isinstance(saved, dict):
+            raise TypeError(type(saved).__name__)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{settings_path}: not a run's settings ({exc})") from None
     saved.setdefault("protocol", "navstack")  # a run from before protocols
     mine = json.loads(json.dumps(dataclasses.asdict(settings)))  # as the file holds it
     budget = {"episodes", "steps", "threads"}

@@ -28,10 +28,12 @@ import math
 import select
 import socket
 import struct
+import sys
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -44,12 +46,15 @@ from autopilot.mavlink.framing import StreamDecoder, decode_datagram, is_trusted
 from autopilot.mavlink.missions import MissionProtocol
 from autopilot.mavlink.offboard import OffboardReceiver
 from autopilot.mavlink.params import ParamProtocol
-from autopilot.mavlink.signing import LinkSigning
+from autopilot.mavlink.signing import LinkSigning, load_key
 from autopilot.mavlink.streams import StreamScheduler
 from autopilot.mavlink.telemetry import Telemetry, answer_timesync
 from autopilot.modes import VehicleKind
+from autopilot.params import ParamError, read_param_file
+from navstack import checks
 from sitl.lidar import LAYOUTS
-from sitl.vehicle import SimulatedVehicle
+from sitl.vehicle import SimulatedVehicle, default_body_radius_m
+from sitl.world import TRAINING_WORLD, VEHICLE_ROBOT, World, WorldError, load_world
 
 STEPS_PER_TICK = 5
 """Physics steps between two service ticks: 10 ms of sim time."""
@@ -399,32 +404,40 @@ class SitlServer:
             self._tlog.close()
 
 
+MAX_INSTANCE = 254
+"""The highest PX4 instance: its system id, instance + 1, is at most 255 (0 is MAVLink's
+broadcast id)."""
+
+
 @dataclass(frozen=True)
 class SitlSettings:
     """One ``navstack sitl``: the vehicle, its world, its links and its pace.
 
+    Every value is checked on construction (:mod:`navstack.checks`): a bad one raises
+    ValueError naming its option and what it accepts, before anything runs.
+
     Attributes:
         vehicle: the vehicle kind.
         world: world name or file; ``None``: the training world of the vehicle's robot
-            (:data:`sitl.world.VEHICLE_ROBOT`).
-        instance: PX4 instance i ≥ 0: system id i + 1, and PX4's ports for it
-            (:func:`px4_endpoints`).
+            (:data:`sitl.world.VEHICLE_ROBOT`). It must be a world of that robot.
+        instance: PX4 instance i, 0 to :data:`MAX_INSTANCE`: system id i + 1, and PX4's
+            ports for it (:func:`px4_endpoints`).
         speedup: sim seconds per wall second, positive; ``None``: as fast as possible.
         home: latitude [deg], longitude [deg] and altitude AMSL [m] of the local origin;
             ``None``: :class:`~autopilot.geodesy.GeoReference`'s.
-        seed: seeds the vehicle's sensors.
-        start_ne_m: start position in the world, (north, east) [m]; ``None``: the
-            vehicle's default.
+        seed: seeds the vehicle's sensors, at least 0.
+        start_ne_m: start position in the world, (north, east) [m], inside the arena and
+            outside every obstacle; ``None``: the vehicle's default.
         signing_key: file of the MAVLink 2 signing key (32 raw bytes or 64 hex
             characters); ``None``: unsigned links.
         tlog: log every frame in and out to this ``.tlog``.
         tcp_port: also serve TCP on this port.
         gcs_port: the ground station's UDP port; ``None``: PX4's 14550.
         offboard_port: the offboard API's UDP port; ``None``: PX4's 14540 + i.
-        host: the address to bind and send to.
+        host: the IPv4 address to bind and send to.
         params: the parameter file; ``None``: ``~/.navstack/instance-<i>/params.json``.
         ground_truth: stream SIM_STATE (the simulator's truth).
-        duration_s: stop after this much sim time [s]; ``None``: when stopped.
+        duration_s: stop after this much sim time [s], at least 0; ``None``: when stopped.
         protocol: whose LIDAR the vehicle carries (:data:`sitl.lidar.LAYOUTS`): the
             ``navstack`` protocol's (the paper's text) or the ``authors``'.
     """
@@ -448,19 +461,77 @@ class SitlSettings:
     protocol: str = "navstack"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "vehicle", VehicleKind(self.vehicle))
+        try:
+            object.__setattr__(self, "vehicle", VehicleKind(self.vehicle))
+        except ValueError:
+            kinds = " or ".join(kind.value for kind in VehicleKind)
+            raise checks.refuse("--vehicle", kinds, self.vehicle) from None
         if self.protocol not in LAYOUTS:
-            raise ValueError(f"protocol must be one of {tuple(LAYOUTS)}, got {self.protocol!r}")
-        if self.instance < 0:
-            raise ValueError(f"the instance must be at least 0, got {self.instance}")
-        if self.speedup is not None and not (math.isfinite(self.speedup) and self.speedup > 0):
-            raise ValueError(f"speedup must be positive, got {self.speedup}")
-        for name in ("tcp_port", "gcs_port", "offboard_port"):
-            port = getattr(self, name)
-            if port is not None and not 0 < port < 65_536:
-                raise ValueError(f"{name} must be a port number (1-65535), got {port}")
-        if self.duration_s is not None and not self.duration_s >= 0:
-            raise ValueError(f"the duration must be at least 0 s, got {self.duration_s}")
+            raise checks.refuse("--protocol", " or ".join(LAYOUTS), self.protocol)
+        checks.within("--instance", self.instance, 0, MAX_INSTANCE, "0-254 (system id 1-255)")
+        if self.speedup is not None:
+            checks.positive("--speedup", self.speedup)
+        if self.home is not None:
+            lat, lon, alt = self.home
+            checks.within("--home latitude", lat, -90, 90)
+            checks.within("--home longitude", lon, -180, 180)
+            checks.finite("--home altitude", alt)
+        checks.at_least("--seed", self.seed, 0)
+        for option, port in (("--tcp-port", self.tcp_port), ("--gcs-port", self.gcs_port),
+                             ("--offboard-port", self.offboard_port)):  # fmt: skip
+            if port is not None:
+                checks.port(option, port)
+        if self.duration_s is not None:
+            checks.at_least("--duration", self.duration_s, 0)
+        try:
+            socket.inet_aton(self.host)
+        except OSError:
+            raise checks.refuse("--host", "an IPv4 address such as 127.0.0.1", self.host) from None
+        self._check_files()
+        self._check_start()
+
+    def _check_files(self) -> None:
+        if self.signing_key is not None:
+            checks.readable_file("--signing-key", self.signing_key)
+            try:
+                load_key(self.signing_key)
+            except ValueError as exc:
+                raise checks.OptionError(f"--signing-key {exc}") from None
+        if self.tlog is not None:
+            checks.writable_file("--tlog", self.tlog)
+        path = self.params_path
+        if path.exists():
+            checks.readable_file("--params", path)
+            try:
+                read_param_file(path)
+            except ParamError as exc:
+                raise checks.OptionError(f"--params {exc}") from None
+
+    def _check_start(self) -> None:
+        try:
+            world = self.loaded_world
+        except WorldError as exc:
+            raise checks.OptionError(f"--world: {exc}") from None
+        robot = VEHICLE_ROBOT[self.vehicle]
+        if world.robot != robot:
+            raise checks.OptionError(
+                f"--world {world.name} is a world of the {world.robot} robot, not of the "
+                f"{self.vehicle.value}'s ({robot})"
+            )
+        if self.start_ne_m is None:
+            return
+        north, east = self.start_ne_m
+        problem = world.point_problem(north, east)
+        radius = default_body_radius_m(self.vehicle)
+        if problem is None and not world.is_clear(north, east, radius):
+            problem = f"the {self.vehicle.value}'s body (radius {radius:g} m) touches an obstacle"
+        if problem is not None:
+            raise checks.OptionError(f"--start {north:g},{east:g}: {problem} of {world.name}")
+
+    @cached_property
+    def loaded_world(self) -> World:
+        """The world the vehicle is simulated in."""
+        return load_world(self.world or TRAINING_WORLD[VEHICLE_ROBOT[self.vehicle]])
 
     @property
     def params_path(self) -> Path:
@@ -485,21 +556,23 @@ def run_sitl(settings: SitlSettings) -> int:
     import signal
 
     from autopilot.geodesy import GeoReference
-    from autopilot.mavlink.signing import load_key
     from sitl.vehicle import VehicleConfig
-    from sitl.world import TRAINING_WORLD, VEHICLE_ROBOT, load_world
 
-    kind = settings.vehicle
-    world = load_world(settings.world or TRAINING_WORLD[VEHICLE_ROBOT[kind]])
-    if world.robot != VEHICLE_ROBOT[kind]:
-        raise SystemExit(f"navstack sitl: world {world.name} is for the {world.robot} robot")
+    kind, world = settings.vehicle, settings.loaded_world
     geo = GeoReference(*settings.home) if settings.home else GeoReference()
     params = settings.params_path
     lidar = LAYOUTS[settings.protocol][VEHICLE_ROBOT[kind]]
-    vehicle = SimulatedVehicle(
-        VehicleConfig(kind, world, seed=settings.seed, start_ned=settings.start_ne_m, geo=geo,
-                      params_path=params, lidar=lidar)
-    )  # fmt: skip
+    try:
+        vehicle = SimulatedVehicle(
+            VehicleConfig(kind, world, seed=settings.seed, start_ned=settings.start_ne_m,
+                          geo=geo, params_path=params, lidar=lidar)
+        )  # fmt: skip
+    except ParamError as exc:  # a stored value the parameter's limits refuse
+        print(f"navstack sitl: --params {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # the start: the vehicle's body would touch something there
+        print(f"navstack sitl: --start: {exc}", file=sys.stderr)
+        return 2
     key = load_key(settings.signing_key) if settings.signing_key else None
     try:
         server = SitlServer(

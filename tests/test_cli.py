@@ -65,11 +65,7 @@ def test_policy_options_take_a_bundled_name_or_a_path(
     assert _policy_file("terrestrial") == Path("terrestrial")
 
 
-# --- each command's settings: built from its options, a bad value refused before any work
-
-
-def _never(*args: object, **kwargs: object) -> int:
-    raise AssertionError("the command ran")
+# --- each command's settings, built from its options (their bad values: test_cli_errors.py)
 
 
 def _capture(monkeypatch: pytest.MonkeyPatch, target: str) -> list[Any]:
@@ -102,37 +98,17 @@ def test_sitl_builds_its_settings(monkeypatch: pytest.MonkeyPatch) -> None:
     assert settings.params_path == Path.home() / ".navstack" / "instance-0" / "params.json"
 
 
-@pytest.mark.parametrize(
-    ("options", "reason"),
-    [
-        (["--instance", "-1"], "instance must be at least 0"),
-        (["--tcp-port", "70000"], "tcp_port must be a port number"),
-        (["--duration", "-1"], "duration must be at least 0 s"),
-    ],
-)
-def test_sitl_refuses_a_bad_value_before_any_work(
-    options: list[str], reason: str, monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str], tmp_path: Path,
-) -> None:  # fmt: skip
-    monkeypatch.setattr("sitl.server.run_sitl", _never)
-    params = tmp_path / "params.json"
-    assert main(["sitl", *options, "--params", str(params)]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("navstack sitl: ") and reason in err
-    assert not params.exists()
-
-
 def test_sitl_settings_check_what_the_options_cannot() -> None:
     from sitl.server import SitlSettings
 
-    with pytest.raises(ValueError, match="speedup must be positive"):
+    with pytest.raises(ValueError, match="--speedup must be a positive number"):
         SitlSettings(speedup=0.0)
     with pytest.raises(ValueError, match="boat"):
         SitlSettings(vehicle="boat")  # type: ignore[arg-type]
     assert SitlSettings(vehicle="rover").vehicle is VehicleKind.ROVER  # type: ignore[arg-type]
 
 
-def test_fly_builds_its_settings(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_fly_builds_its_settings(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     from mission.bundled import bundled_policy
     from mission.offboard import FlySettings
 
@@ -145,88 +121,31 @@ def test_fly_builds_its_settings(monkeypatch: pytest.MonkeyPatch) -> None:
         )
     ]  # fmt: skip
     handed.clear()
-    assert main(["fly", "--policy", "x.pt", "--mission", "m.plan", "--takeoff-alt", "2"]) == 0
-    assert handed == [
-        FlySettings(
-            "udpin:127.0.0.1:14540", Path("x.pt"), mission=Path("m.plan"), takeoff_alt_m=2.0
-        )
-    ]
+    policy, plan = tmp_path / "x.pt", tmp_path / "m.plan"
+    policy.write_bytes(b"")  # what is in the files is run_fly's to read
+    plan.write_text("")
+    argv = ["fly", "--policy", str(policy), "--mission", str(plan), "--takeoff-alt", "2"]
+    assert main(argv) == 0
+    assert handed == [FlySettings("udpin:127.0.0.1:14540", policy, mission=plan, takeoff_alt_m=2.0)]
 
 
-@pytest.mark.parametrize(
-    ("options", "reason"),
-    [
-        (["--goal", "1,x"], "goal '1,x': expected numbers X,Y[,Z]"),
-        (["--goal", "1,2,3,4"], "goal '1,2,3,4': expected X,Y or X,Y,Z"),
-        (["--goal", "1,2,1", "--takeoff-alt", "-1"], "takeoff height must be positive"),
-        (["--goal", "1,2,1", "--heartbeat-timeout", "0"], "heartbeat timeout must be positive"),
-    ],
-)
-def test_fly_refuses_a_bad_value_before_any_work(
-    options: list[str], reason: str, monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
-) -> None:  # fmt: skip
-    from mission.offboard import EXIT_REFUSED
-
-    monkeypatch.setattr("mission.offboard.run_fly", _never)
-    assert main(["fly", "--policy", "aerial", *options]) == EXIT_REFUSED
-    err = capsys.readouterr().err
-    assert err.startswith("navstack fly: ") and reason in err
-
-
-def test_demo_builds_its_settings_and_refuses_a_bad_speedup(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
-) -> None:
+def test_demo_builds_its_settings(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     from mission.demo import DemoSettings
 
+    monkeypatch.chdir(tmp_path)
     handed = _capture(monkeypatch, "mission.demo.run_demo")
     assert main(["demo", "--vehicle", "rover", "--speedup", "4"]) == 0
     assert handed == [DemoSettings(VehicleKind.ROVER, Path("navstack-demo"), 4.0)]
-    monkeypatch.setattr("mission.demo.run_demo", _never)
-    assert main(["demo", "--speedup", "0", "--out", str(tmp_path / "demo")]) == 2
-    assert "navstack demo: speedup must be positive" in capsys.readouterr().err
-    assert not (tmp_path / "demo").exists()
-
-
-@pytest.mark.parametrize(
-    ("options", "reason"),
-    [
-        (["--episodes", "0"], "episodes must be at least 1"),
-        (["--fidelity", "sitl", "--speedup", "0"], "speedup must be positive"),
-    ],
-)
-def test_eval_refuses_a_bad_value_before_any_work(
-    options: list[str], reason: str, monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
-) -> None:  # fmt: skip
-    monkeypatch.setattr("policy.policy_file.load_policy", _never)
-    assert main(["eval", "--policy", "terrestrial", *options]) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("navstack eval: ") and reason in err
 
 
 def test_eval_settings_take_the_commands_defaults() -> None:
+    from mission.bundled import bundled_policy
     from policy.evaluate import EvalSettings
 
-    assert EvalSettings(Path("p.pt"), episodes=1, speedup=0.0).fidelity == "fast"  # unused
-    with pytest.raises(ValueError, match="fidelity"):
-        EvalSettings(Path("p.pt"), fidelity="gazebo")  # type: ignore[arg-type]
-
-
-@pytest.mark.parametrize(
-    ("options", "reason"),
-    [(["--eta", "0"], "eta, checkpoint_every and envs must be at least 1"),
-     (["--eta", "2", "--preset", "bogus"], "preset must be one of")],
-)  # fmt: skip
-def test_train_refuses_a_bad_value_before_any_work(
-    options: list[str], reason: str, capsys: pytest.CaptureFixture[str], tmp_path: Path
-) -> None:
-    out = tmp_path / "run"
-    argv = ["train", "--robot", "terrestrial", "--episodes", "1", *options, "--out", str(out)]
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert err.startswith("navstack train: ") and reason in err
-    assert not out.exists()
+    policy = bundled_policy("aerial")
+    assert EvalSettings(policy, episodes=1, speedup=0.0).fidelity == "fast"  # speedup unused
+    with pytest.raises(ValueError, match="--fidelity must be fast or full or sitl"):
+        EvalSettings(policy, fidelity="gazebo")  # type: ignore[arg-type]
 
 
 def test_choices_come_from_the_registries() -> None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
+from navstack import checks
 from policy.envs import FIDELITIES, Fidelity
 from policy.precision import HIDDEN_MATMULS, matmul_overrides
 from policy.tasks import PAPER_EPISODES, PROTOCOLS, TASKS, Protocol, Robot, task
@@ -145,26 +146,25 @@ class StudyConfig:
     protocol: Protocol = "authors"
 
     def __post_init__(self) -> None:
-        if self.protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        choices = (("--protocol", self.protocol, PROTOCOLS), ("--budget", self.budget, BUDGETS),
+                   ("--fidelity", self.fidelity, FIDELITIES),
+                   ("--worlds", self.worlds, WORLDS_MODES),
+                   ("--hidden-matmul", self.hidden_matmul, HIDDEN_MATMULS))  # fmt: skip
+        for option, value, known in choices:
+            if value not in known:
+                raise checks.refuse(option, " or ".join(known), value)
         if not self.robots or any(r not in TASKS for r in self.robots):
-            raise ValueError(f"robots must be among {sorted(TASKS)}, got {self.robots}")
+            raise checks.refuse("--robots", f"among {','.join(sorted(TASKS))}", self.robots)
         if not self.etas or any(eta < 1 for eta in self.etas):
-            raise ValueError(f"etas must be at least 1, got {self.etas}")
-        if self.seeds < 1:
-            raise ValueError(f"seeds must be at least 1, got {self.seeds}")
-        if self.budget not in BUDGETS:
-            raise ValueError(f"budget must be one of {BUDGETS}, got {self.budget!r}")
-        if self.fidelity not in FIDELITIES:
-            raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
-        if self.worlds not in WORLDS_MODES:
-            raise ValueError(f"worlds must be paper or procedural, got {self.worlds!r}")
-        if self.hidden_matmul not in HIDDEN_MATMULS:
-            raise ValueError(f"hidden_matmul must be one of {HIDDEN_MATMULS}")
+            raise checks.refuse("--etas", "at least 1 each", self.etas)
+        checks.at_least("--seeds", self.seeds, 1)
         if self.preset is not None:
             from policy.presets import check_preset  # torch: only when a preset is named
 
-            check_preset(self.preset)
+            try:
+                check_preset(self.preset)
+            except ValueError as exc:
+                raise checks.OptionError(f"--{exc}") from None
 
     def fingerprint(self) -> dict[str, Any]:
         """What every run of one study directory must share."""

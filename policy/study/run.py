@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from navstack import checks
 from policy.envs import Fidelity
 from policy.study.backends import BACKENDS, Backend, run_local, run_ray
 from policy.study.paper import CONDITIONS, TRAINING_RANGES
@@ -38,6 +39,8 @@ TRAINED_NAME = "trained.json"
 CONFIG_NAME = "study-config.json"
 ERROR_NAME = "error.txt"
 """A failed run's traceback, in its run directory."""
+STUDY_OUTPUTS = (CONFIG_NAME, "runs", "worlds", "tables", "figures", "study.json", "report.md")
+"""What a study writes into its directory (``--force`` removes another study's)."""
 RESULT_FILES = (
     DONE_NAME, TRAINED_NAME, "settings.json", "episodes.csv", "eval/*/eval.json",
     "eval/*/eval.md", "eval/*/*/eval.json",
@@ -84,7 +87,14 @@ class StudySettings:
         results: where each finished run's small results are kept (:data:`RESULT_FILES`:
             no weights, a few hundred kB; meant to be committed), and from where finished
             runs are restored into ``out_dir`` before the study starts, so that it resumes
-            on a machine that has only them; ``None``: nowhere.
+            on a machine that has only them; ``None``: nowhere. It must hold this study's
+            results or none.
+        force: start this study in an ``out_dir`` that holds another study (of other
+            settings, or files of one without its configuration): that study's files
+            (:data:`STUDY_OUTPUTS`) are removed first. Refused otherwise.
+
+    The directories are checked on construction (ValueError naming the option), before
+    any run.
     """
 
     config: StudyConfig
@@ -94,17 +104,36 @@ class StudySettings:
     address: str | None = None
     progress: bool = True
     results: Path | None = None
+    force: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out_dir", Path(self.out_dir))
         if self.results is not None:
             object.__setattr__(self, "results", Path(self.results))
         if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be local or ray, got {self.backend!r}")
-        if self.jobs is not None and self.jobs < 1:
-            raise ValueError(f"jobs must be at least 1, got {self.jobs}")
+            raise checks.refuse("--backend", " or ".join(BACKENDS), self.backend)
+        if self.jobs is not None:
+            checks.at_least("--jobs", self.jobs, 1)
         if self.address and self.backend != "ray":
             raise ValueError("--address needs --backend ray")
+        for option, path in (("--out", self.out_dir), ("--results", self.results)):
+            if path is not None and path.exists() and not path.is_dir():
+                raise checks.OptionError(f"{option} {path}: a file, not a directory")
+        other = _other_study(self.out_dir, self.config)
+        if other and not self.force:
+            raise checks.OptionError(
+                f"--out {self.out_dir} {other}: pass --force to replace it, or choose another "
+                "directory"
+            )
+        if self.results is not None:
+            other = _other_study(self.results, self.config)
+            if other:
+                raise checks.OptionError(f"--results {self.results} {other}: choose another")
+
+    @property
+    def replaces_a_study(self) -> bool:
+        """Whether :func:`run_study` removes another study's files from ``out_dir`` first."""
+        return self.force and bool(_other_study(self.out_dir, self.config))
 
 
 @dataclass(frozen=True)
@@ -130,25 +159,45 @@ class StudyResult:
         return self.out_dir / "runs" / key / ERROR_NAME
 
 
+def _saved_config(out_dir: Path) -> dict[str, Any] | None:
+    """What the study in ``out_dir`` was made with; ``None`` where none is recorded."""
+    path = out_dir / CONFIG_NAME
+    if not path.is_file():
+        return None
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {"unreadable": str(path)}
+    if not isinstance(saved, dict):
+        return {"unreadable": str(path)}
+    # Studies from before the precision, preset and protocol options ran in fp32, each
+    # robot with its own preset, in the navstack protocol.
+    return {"hidden_matmul": "float32", "preset": None, "protocol": "navstack", **saved}
+
+
+def _other_study(out_dir: Path, config: StudyConfig) -> str:
+    """What in ``out_dir`` is not this study's to resume (a file, a study of other
+    settings, a study's files without their configuration), as the rest of a sentence
+    about it; "" when nothing is."""
+    if out_dir.exists() and not out_dir.is_dir():
+        return "is a file, not a directory"
+    saved = _saved_config(out_dir)
+    if saved is None:
+        held = sorted(name for name in STUDY_OUTPUTS if (out_dir / name).exists())
+        return (
+            f"holds a study's files ({', '.join(held)}) but not its {CONFIG_NAME}" if held else ""
+        )
+    mine = config.fingerprint()
+    return "" if saved == mine else f"holds a study with {saved}; this one has {mine}"
+
+
 def _check_config(out_dir: Path, config: StudyConfig) -> None:
     """Record what the runs of ``out_dir`` share, or refuse a study that differs."""
-    path = out_dir / CONFIG_NAME
-    mine = config.fingerprint()
-    if path.exists():
-        # Studies from before the precision, preset and protocol options ran in fp32, each
-        # robot with its own preset, in the navstack protocol.
-        saved = {
-            "hidden_matmul": "float32",
-            "preset": None,
-            "protocol": "navstack",
-            **json.loads(path.read_text()),
-        }
-        if saved != mine:
-            raise ValueError(
-                f"{out_dir} holds a study with {saved}; this one has {mine}: use another --out"
-            )
-    else:
-        write_json(path, mine)
+    other = _other_study(out_dir, config)
+    if other:
+        raise ValueError(f"{out_dir} {other}: use another directory")
+    if _saved_config(out_dir) is None:
+        write_json(out_dir / CONFIG_NAME, config.fingerprint())
 
 
 def run_study(settings: StudySettings, command: str = "") -> StudyResult:
@@ -162,6 +211,13 @@ def run_study(settings: StudySettings, command: str = "") -> StudyResult:
     """
     config, out_dir = settings.config, settings.out_dir
     started = time.perf_counter()
+    if settings.replaces_a_study:
+        for name in STUDY_OUTPUTS:
+            target = out_dir / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            else:
+                target.unlink(missing_ok=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     _check_config(out_dir, config)
     if settings.results is not None:

@@ -294,5 +294,5 @@ def test_vector_env_runs_resume_exactly(tmp_path: Path) -> None:
     a = load_policy(straight / "final_actor.pt").actor.state_dict()
     b = load_policy(split / "final_actor.pt").actor.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
-    with pytest.raises(ValueError, match="fidelity 'fast'"):
+    with pytest.raises(ValueError, match="need --fidelity fast"):
         dataclasses.replace(settings, fidelity="full")
