@@ -42,10 +42,9 @@ REPO = Path(__file__).resolve().parent.parent
 NAVSTACK = [sys.executable, "-m", "navstack"]
 SYSID = 61
 """The scripted sessions' vehicle."""
-UNRECORDED = {"command", "commit", "written", "policy", "out_dir", "sha256"}
+UNRECORDED = {"command", "commit", "written", "policy", "out_dir"}
 """Keys whose values say where and when a run was made, not what it computed (so do the
-timings: keys ending in ``wall_s`` or ``per_s``); and a policy file's digest, which covers
-its command and commit besides the contents hashed here."""
+timings: keys ending in ``wall_s`` or ``per_s``)."""
 
 
 def _digest(value: Any, h: Any) -> None:
@@ -101,10 +100,15 @@ def _csv_without(path: Path, drop: set[str]) -> list[list[str]]:
 def _run_dir(run: Path) -> dict[str, Any]:
     import torch
 
+    from policy.policy_file import DIGEST_KEY
+
     files = {
         name: torch.load(run / name, weights_only=False)
         for name in ("best_actor.pt", "final_actor.pt", "checkpoint.pt")
     }
+    for name in ("best_actor.pt", "final_actor.pt"):
+        # A policy file's digest covers its command and commit too: left out as they are.
+        files[name].pop(DIGEST_KEY, None)
     episodes = _csv_without(run / "episodes.csv", {"wall_s"})
     return {
         "sha256": _hash({**files, "episodes": episodes}),
