@@ -184,7 +184,7 @@ def load_scenario(path: Path) -> Scenario:
         radius = default_body_radius_m(kind)
         if not world.is_clear(north, east, radius):
             raise f.error(
-                "start", f"the {vehicle}'s body (radius {radius:g} m) touches an obstacle"
+                "start", f"the {vehicle}'s body (radius {radius:g} m) touches an obstacle or wall"
             )
         start = (north, east)
     raw_criteria = f.table(data.get("criteria", {}), "criteria")

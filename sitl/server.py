@@ -488,7 +488,7 @@ class SitlSettings:
         except OSError:
             raise checks.refuse("--host", "an IPv4 address such as 127.0.0.1", self.host) from None
         self._check_files()
-        self._check_start()
+        self._check_world_and_start()
 
     def _check_files(self) -> None:
         if self.signing_key is not None:
@@ -507,7 +507,7 @@ class SitlSettings:
             except ParamError as exc:
                 raise checks.OptionError(f"--params {exc}") from None
 
-    def _check_start(self) -> None:
+    def _check_world_and_start(self) -> None:
         try:
             world = self.loaded_world
         except WorldError as exc:
@@ -524,7 +524,9 @@ class SitlSettings:
         problem = world.point_problem(north, east)
         radius = default_body_radius_m(self.vehicle)
         if problem is None and not world.is_clear(north, east, radius):
-            problem = f"the {self.vehicle.value}'s body (radius {radius:g} m) touches an obstacle"
+            problem = (
+                f"the {self.vehicle.value}'s body (radius {radius:g} m) touches an obstacle or wall"
+            )
         if problem is not None:
             raise checks.OptionError(f"--start {north:g},{east:g}: {problem} of {world.name}")
 
