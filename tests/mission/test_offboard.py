@@ -11,6 +11,7 @@ import pytest
 from autopilot.mavlink.offboard import decode_setpoint
 from autopilot.mavlink.telemetry import Telemetry
 from autopilot.modes import VehicleKind
+from mission.bundled import bundled_policy
 from mission.link import BODY_VELOCITY_MASK, mavlink
 from mission.offboard import (
     FlySettings,
@@ -101,9 +102,9 @@ def test_sent_setpoint_is_the_envs(spec: object, kind: VehicleKind, action: list
 
 
 def test_fly_settings_take_goals_or_a_mission() -> None:
-    url, policy = "udpin:127.0.0.1:14540", Path("p.pt")
+    url, policy = "udpin:127.0.0.1:14540", bundled_policy("aerial")
     for neither_or_both in ({}, {"goals": ("1,2",), "mission": Path("m.plan")}):
-        with pytest.raises(ValueError, match="goals or a mission"):
+        with pytest.raises(ValueError, match="give --goal or --mission"):
             FlySettings(url, policy, **neither_or_both)  # type: ignore[arg-type]
     # The numbers are checked now; whether a copter's goal has its altitude, in flight.
     assert FlySettings(url, policy, goals=("1,2",)).goals == ("1,2",)

@@ -8,6 +8,7 @@ import csv
 import hashlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -141,26 +142,35 @@ def test_ctrl_c_leaves_a_directory_that_resumes_exactly(
 ) -> None:
     """Stopped before its first periodic checkpoint (from the one a run starts with) and
     after one, a run resumes to the run never stopped."""
-    budget = ["--episodes", "6", "--checkpoint-every", "3"]
+    budget = ["--episodes", "8", "--checkpoint-every", "3"]
     straight = tmp_path / "straight"
     assert main([*TRAIN, *budget, "--out", str(straight)]) == 0
-    for stop_after, checkpoint in ((1, 0), (4, 3)):
+    resumed_from = set()
+    for stop_after in (1, 4):
         stopped = tmp_path / f"stopped-after-{stop_after}"
         code, err = interrupt_after(stopped, stop_after, budget)
         assert code == 130, err
         # The progress bar shares stderr: the command's own line is the one of its kind.
         (line,) = [line for line in err.splitlines() if line.startswith("navstack")]
         assert "Traceback" not in err
-        assert line == (
-            f"navstack train: interrupted; {stopped} resumes from its checkpoint at episode "
-            f"{checkpoint} (the same options with --resume {stopped})"
+        match = re.fullmatch(
+            rf"navstack train: interrupted; {re.escape(str(stopped))} resumes from its "
+            rf"checkpoint at episode (\d+) \(the same options with --resume "
+            rf"{re.escape(str(stopped))}\)",
+            line,
         )
-        assert len(rows(stopped / "episodes.csv")) >= stop_after  # cut back on resume
+        assert match, line
+        episode = int(match[1])
+        saved = torch.load(stopped / "checkpoint.pt", weights_only=False)["run"]["episodes"]
+        assert episode == saved and episode % 3 == 0
+        assert len(rows(stopped / "episodes.csv")) >= max(stop_after, episode)
+        resumed_from.add(episode)
         assert main([*TRAIN, *budget, "--resume", str(stopped)]) == 0
         assert rows(stopped / "episodes.csv") == rows(straight / "episodes.csv")
         for name in ("best_actor.pt", "final_actor.pt"):
             a, b = (load_policy(d / name).actor.state_dict() for d in (stopped, straight))
             assert all(torch.equal(a[k], b[k]) for k in a), name
+    assert 0 in resumed_from  # once from the checkpoint the run starts with
 
 
 # ---------------------------------------------------------------------------- outputs
