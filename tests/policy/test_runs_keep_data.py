@@ -215,3 +215,26 @@ def test_reproduce_force_replaces_another_study_and_only_then(tmp_path: Path) ->
     assert StudySettings(config, other, force=True).replaces_a_study
     (other / "study-config.json").write_text(json.dumps(config.fingerprint()))
     assert not StudySettings(config, other, force=True).replaces_a_study  # its own: resumed
+
+
+def test_demo_and_mission_test_refuse_an_earlier_runs_files_unless_forced(
+    tmp_path: Path,
+) -> None:
+    """Checked when their settings are made, before a SITL starts; --force lets them in."""
+    from mission.bundled import bundled_scenarios
+    from mission.demo import DemoSettings
+    from mission.scenarios import MissionTestSettings
+
+    demo = tmp_path / "demo"
+    demo.mkdir()
+    DemoSettings(out=demo)  # an empty directory is no earlier run
+    (demo / "sitl-0.log").write_text("")
+    with pytest.raises(ValueError, match=r"earlier run's files \(sitl-0.log\); pass --force"):
+        DemoSettings(out=demo)
+    assert DemoSettings(out=demo, force=True).force
+    (scenario,) = (p for p in bundled_scenarios() if p.stem == "demo-rover")
+    (tmp_path / "tests" / "demo-rover").mkdir(parents=True)
+    (tmp_path / "tests" / "demo-rover" / "params-1.json").write_text("{}")
+    with pytest.raises(ValueError, match=r"demo-rover holds an earlier run's files"):
+        MissionTestSettings((scenario,), tmp_path / "tests")
+    assert MissionTestSettings((scenario,), tmp_path / "tests", force=True).force
