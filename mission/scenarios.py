@@ -166,10 +166,7 @@ def load_scenario(path: Path) -> Scenario:
     goals = []
     for i, raw in enumerate(goals_data):
         where = f"goal[{i}]"
-        goal = f.table(raw, where)
-        f.reject_unknown(goal, {"north", "east", "up"}, where)
-        north = f.number(f.get(goal, "north", where), f"{where}.north")
-        east = f.number(f.get(goal, "east", where), f"{where}.east")
+        goal, north, east = f.goal(raw, where)
         up = f.number(f.get(goal, "up", where), f"{where}.up") if task.aerial else None
         if not task.aerial and "up" in goal:  # a rover keeps to the ground: checked, unused
             f.number(goal["up"], f"{where}.up")

@@ -66,6 +66,16 @@ class Fields:
             raise self.error(where, f"expected {length} values, got {len(value)}")
         return value
 
+    def goal(self, value: Any, where: str) -> tuple[Mapping[str, Any], float, float]:
+        """A ``[[goal]]`` table of ``north``, ``east`` and ``up`` [m]: the table, its north
+        and its east [m]. ``up`` is left to the caller, whose vehicle says whether it is
+        needed."""
+        goal = self.table(value, where)
+        self.reject_unknown(goal, {"north", "east", "up"}, where)
+        north = self.number(self.get(goal, "north", where), f"{where}.north")
+        east = self.number(self.get(goal, "east", where), f"{where}.east")
+        return goal, north, east
+
     def reject_unknown(self, table: Mapping[str, Any], known: set[str], where: str) -> None:
         unknown = sorted(set(table) - known)
         if unknown:

@@ -64,10 +64,7 @@ def parse_goals(text: str, source: str = "<goals>") -> Mission:
         raise f.error("goal", "no goals ([[goal]] tables)")
     for i, raw in enumerate(goals):
         where = f"goal[{i}]"
-        goal = f.table(raw, where)
-        f.reject_unknown(goal, {"north", "east", "up"}, where)
-        north = f.number(f.get(goal, "north", where), f"{where}.north")
-        east = f.number(f.get(goal, "east", where), f"{where}.east")
+        goal, north, east = f.goal(raw, where)
         if "up" in goal:
             down = -f.number(goal["up"], f"{where}.up")
         elif vehicle == "copter":
