@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from autopilot.mavlink import mavlink
 from autopilot.mavlink.framing import StreamDecoder, decode_datagram, is_trusted
 from autopilot.mavlink.signing import LinkSigning
-
-FUZZ = settings(max_examples=60, deadline=None)
+from tests.fuzzing import FUZZ
 
 
 def frames(count: int) -> list[bytes]:
