@@ -50,6 +50,13 @@ from policy.envs import FIDELITIES, AerialNavEnv, Fidelity, TerrestrialNavEnv
 from policy.fast_env import FastNavVectorEnv
 from policy.policy_file import TrainingRecord, atomic_save, git_commit, save_policy
 from policy.presets import check_preset, default_preset, preset
+from policy.run_dir import (
+    CHECKPOINT_NAME,
+    check_new_run,
+    check_resumable,
+    check_same_run,
+    truncate_csv,
+)
 from policy.tasks import PROTOCOLS, TASKS, Outcome, Protocol, Robot, TaskSpec, task
 from policy.td3 import TD3, TD3Batch, TD3Config
 from sitl.world import World, WorldError, load_world
@@ -68,10 +75,6 @@ CSV_FIELDS = (
 )
 MOVING_WINDOW = 100
 """Episodes in the moving averages (the authors' best-checkpoint window)."""
-CHECKPOINT_NAME = "checkpoint.pt"
-RUN_FILES = ("settings.json", "episodes.csv", CHECKPOINT_NAME, "best_actor.pt",
-             "final_actor.pt", "tensorboard")  # fmt: skip
-"""What a run directory holds (the module docstring): a new run starts where none is."""
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -386,11 +389,11 @@ class _Member:
         checkpoint_path = out_dir / CHECKPOINT_NAME
         state: dict[str, Any] | None = None
         if resume and checkpoint_path.exists():
-            _check_same_run(settings_path, settings)
+            check_same_run(settings_path, settings)
             state = _load_checkpoint(checkpoint_path, self.agent, self.run)
-            _truncate_csv(out_dir / "episodes.csv", self.run.episodes)
+            truncate_csv(out_dir / "episodes.csv", self.run.episodes)
         else:
-            _check_new_run(out_dir)
+            check_new_run(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         self.checkpoint_episodes = self.run.episodes
         if state is None:  # a run stopped before its first checkpoint resumes from here
@@ -546,15 +549,16 @@ def train(
 
     Raises:
         FileExistsError: ``out_dir`` is a file, or holds a run and ``resume`` is false.
-        ValueError: on resume, ``out_dir`` holds no run to resume (:func:`check_resumable`),
-            its checkpoint is damaged, or the settings differ from the run's (other than a
-            budget); nothing in ``out_dir`` is changed.
+        ValueError: on resume, ``out_dir`` holds no run to resume
+            (:func:`policy.run_dir.check_resumable`), its checkpoint is damaged, or the
+            settings differ from the run's (other than a budget); nothing in ``out_dir``
+            is changed.
         TrainingInterrupted: Ctrl-C; ``out_dir`` resumes from its last checkpoint.
     """
     if resume:
         check_resumable(Path(out_dir))
     else:
-        _check_new_run(Path(out_dir))
+        check_new_run(Path(out_dir))
     return train_group([settings], [out_dir], resume=resume, command=command,
                        progress=progress)[0]  # fmt: skip
 
@@ -674,30 +678,6 @@ def _show_progress(bar: Any, members: list[_Member], started: float) -> None:
     bar.refresh()
 
 
-def check_resumable(out_dir: Path) -> None:
-    """Refuse (ValueError) to resume ``out_dir`` unless it holds a run to resume: the
-    directory, its ``settings.json`` and its checkpoint."""
-    if not out_dir.exists():
-        raise ValueError(f"--resume {out_dir}: no such directory (start a run with --out)")
-    if not out_dir.is_dir():
-        raise ValueError(f"--resume {out_dir}: not a directory")
-    for name in ("settings.json", CHECKPOINT_NAME):
-        if not (out_dir / name).is_file():
-            raise ValueError(f"--resume {out_dir}: no {name}, so no run to resume there")
-
-
-def _check_new_run(out_dir: Path) -> None:
-    """Refuse a directory a new run cannot start in: a file, or one holding a run's files."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise FileExistsError(f"{out_dir} is a file, not a run directory")
-    held = sorted(name for name in RUN_FILES if (out_dir / name).exists())
-    if held:
-        raise FileExistsError(
-            f"{out_dir} already holds a run ({', '.join(held)}): continue it with --resume, "
-            "or choose another --out"
-        )
-
-
 def _load_checkpoint(path: Path, agent: TD3, run: _Run) -> dict[str, Any]:
     """Restore ``agent`` and ``run`` from a checkpoint; ValueError for a file that is not a
     whole checkpoint (the directory is left as it is)."""
@@ -714,26 +694,3 @@ def _load_checkpoint(path: Path, agent: TD3, run: _Run) -> dict[str, Any]:
             "nothing was changed"
         ) from None
     return state
-
-
-def _check_same_run(settings_path: Path, settings: TrainSettings) -> None:
-    try:
-        saved = json.loads(settings_path.read_text())["settings"]
-        if not isinstance(saved, dict):
-            raise TypeError(type(saved).__name__)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"{settings_path}: not a run's settings ({exc})") from None
-    saved.setdefault("protocol", "navstack")  # a run from before protocols
-    mine = json.loads(json.dumps(dataclasses.asdict(settings)))  # as the file holds it
-    budget = {"episodes", "steps", "threads"}
-    differing = sorted(k for k in mine if k not in budget and saved.get(k) != mine[k])
-    if differing:
-        raise ValueError(f"resume with other settings than the run's: {differing}")
-
-
-def _truncate_csv(path: Path, episodes: int) -> None:
-    """Keep the header and the first ``episodes`` rows (those the checkpoint covers)."""
-    if not path.exists():
-        return
-    lines = path.read_text().splitlines(keepends=True)
-    path.write_text("".join(lines[: 1 + episodes]))
