@@ -183,7 +183,8 @@ def _command_line() -> str:
 
 def _train(args: argparse.Namespace) -> int:
     from policy.precision import matmul_overrides
-    from policy.train import TrainingInterrupted, TrainSettings, train
+    from policy.run_dir import TrainingInterrupted
+    from policy.train import TrainSettings, train
 
     episodes = args.episodes
     if episodes is None and args.steps is None:

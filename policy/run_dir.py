@@ -1,11 +1,16 @@
 """A training run's directory (:mod:`policy.train`): what it holds, whether a new run may
-start in it, whether it holds a run to resume with the same settings, and its CSV cut
-back to a checkpoint. Each check refuses before anything in the directory changes."""
+start in it, whether it holds a run to resume with the same settings, its CSV cut back to
+a checkpoint, and Ctrl-C taken where it leaves the directory to resume from its last
+checkpoint. Each check refuses before anything in the directory changes."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -66,3 +71,36 @@ def truncate_csv(path: Path, episodes: int) -> None:
         return
     lines = path.read_text().splitlines(keepends=True)
     path.write_text("".join(lines[: 1 + episodes]))
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped training; each run resumes from its last checkpoint.
+
+    Attributes:
+        checkpoints: the episode of each run's last checkpoint, in the order of the runs.
+    """
+
+    def __init__(self, checkpoints: list[int]) -> None:
+        super().__init__(f"interrupted; runs resume from episodes {checkpoints}")
+        self.checkpoints = checkpoints
+
+
+@contextlib.contextmanager
+def interrupt_between_steps() -> Iterator[Callable[[], bool]]:
+    """Take Ctrl-C (SIGINT) as a request the training loop reads between steps, instead of
+    a KeyboardInterrupt raised wherever the main thread is: one raised inside TensorBoard's
+    writer leaves its queue miscounted (its thread never ends, or a ValueError follows).
+    Outside the main thread, or where SIGINT has a handler of the caller's, SIGINT is left
+    as it is (and the loop never sees a request)."""
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield lambda: False
+        return
+    requested = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: requested.set())
+    try:
+        yield requested.is_set
+    finally:
+        signal.signal(signal.SIGINT, previous)

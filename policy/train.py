@@ -24,8 +24,10 @@ same transitions, updates and weights, bit for bit, on the same machine and thre
 The budget may be raised on resume; the other settings must be the same. A directory
 without a run to resume (none, no ``settings.json`` or no checkpoint), a damaged
 checkpoint and other settings are refused before anything in it changes; a new run
-refuses a directory that already holds a run's files. Ctrl-C (SIGINT) ends training with
-:class:`TrainingInterrupted`, the directory resuming from its last checkpoint.
+refuses a directory that already holds a run's files (the checks: :mod:`policy.run_dir`).
+Ctrl-C (SIGINT) ends training at the end of the step it comes in, with
+:class:`~policy.run_dir.TrainingInterrupted`, the directory resuming from its last
+checkpoint.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ import json
 import math
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -52,9 +54,11 @@ from policy.policy_file import TrainingRecord, atomic_save, git_commit, save_pol
 from policy.presets import check_preset, default_preset, preset
 from policy.run_dir import (
     CHECKPOINT_NAME,
+    TrainingInterrupted,
     check_new_run,
     check_resumable,
     check_same_run,
+    interrupt_between_steps,
     truncate_csv,
 )
 from policy.tasks import PROTOCOLS, TASKS, Outcome, Protocol, Robot, TaskSpec, task
@@ -75,18 +79,6 @@ CSV_FIELDS = (
 )
 MOVING_WINDOW = 100
 """Episodes in the moving averages (the authors' best-checkpoint window)."""
-
-
-class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C (SIGINT) stopped training; each run resumes from its last checkpoint.
-
-    Attributes:
-        checkpoints: the episode of each run's last checkpoint, in the order of the runs.
-    """
-
-    def __init__(self, checkpoints: list[int]) -> None:
-        super().__init__(f"interrupted; runs resume from episodes {checkpoints}")
-        self.checkpoints = checkpoints
 
 
 def is_new_best(episodes_in_window: int, moving_reward: float, best: float) -> bool:
@@ -585,10 +577,19 @@ def train_group(
         torch.set_num_threads(settings[0].threads)
     commit = git_commit()
     commands = [command] * len(settings) if isinstance(command, str) else list(command)
-    members = [
-        _Member(s, d, resume, c, commit)
-        for s, d, c in zip(settings, out_dirs, commands, strict=True)
-    ]
+    with interrupt_between_steps() as interrupted:
+        members = [
+            _Member(s, d, resume, c, commit)
+            for s, d, c in zip(settings, out_dirs, commands, strict=True)
+        ]
+        return _train_members(members, progress, interrupted)
+
+
+def _train_members(
+    members: list[_Member], progress: bool, interrupted: Callable[[], bool]
+) -> list[TrainResult]:
+    """The lockstep loop of :func:`train_group`; ``interrupted()`` says whether Ctrl-C
+    came, looked at once a step."""
     started = time.perf_counter()
     bar = _progress_bar(members) if progress else None
     active = [m for m in members if not m.done]
@@ -596,6 +597,8 @@ def train_group(
         while active:
             batch = TD3Batch([m.agent for m in active]) if len(active) > 1 else None
             while True:
+                if interrupted():
+                    raise KeyboardInterrupt
                 for m in active:
                     m.act_and_step()
                 _learn(active, batch)
