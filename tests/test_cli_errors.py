@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -400,3 +401,25 @@ def test_simcheck(
 ) -> None:  # fmt: skip
     never_runs(monkeypatch, "sitl.simcheck.run_simcheck")
     refused("simcheck", options, option, accepted, capsys)
+
+
+# ---------------------------------------------------------------------------- unreadable
+
+UNREADABLE: list[tuple[str, list[str], str]] = [
+    ("sitl", ["--duration", "0", "--instance", "207", "--signing-key"], "--signing-key"),
+    ("eval", ["--policy"], "--policy"),
+    ("fly", ["--goal", "1,2,1", "--policy"], "--policy"),
+    ("mission-test", [], "scenario"),
+]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root reads a file whatever its mode")
+@pytest.mark.parametrize(("command", "options", "option"), UNREADABLE)
+def test_unreadable_files(
+    workdir: Path, command: str, options: list[str], option: str,
+    capsys: pytest.CaptureFixture[str],
+) -> None:  # fmt: skip
+    locked = workdir / "locked"
+    locked.write_text("")
+    locked.chmod(0)
+    refused(command, [*options, "locked"], f"{option} locked", "not readable", capsys)
