@@ -100,10 +100,15 @@ def _csv_without(path: Path, drop: set[str]) -> list[list[str]]:
 def _run_dir(run: Path) -> dict[str, Any]:
     import torch
 
+    from policy.policy_file import DIGEST_KEY
+
     files = {
         name: torch.load(run / name, weights_only=False)
         for name in ("best_actor.pt", "final_actor.pt", "checkpoint.pt")
     }
+    for name in ("best_actor.pt", "final_actor.pt"):
+        # A policy file's digest covers its command and commit too: left out as they are.
+        files[name].pop(DIGEST_KEY, None)
     episodes = _csv_without(run / "episodes.csv", {"wall_s"})
     return {
         "sha256": _hash({**files, "episodes": episodes}),
@@ -213,6 +218,7 @@ def _session(
 ) -> dict[str, Any]:
     """Serve a vehicle for ``seconds`` of sim time; ``script(mav, t, heard)`` gives the peer's
     messages at each 10 ms tick from what it heard from the vehicle since the last one."""
+    from autopilot.mavlink.framing import decode_datagram
     from autopilot.modes import VehicleKind
     from sitl.server import SitlServer, UdpEndpoint
     from sitl.vehicle import SimulatedVehicle, VehicleConfig
@@ -239,7 +245,7 @@ def _session(
                     heard.extend(wire.reader.parse_buffer(frame) or [])
                 heard_upto = len(sent)
                 for message in script(wire.mav, vehicle.clock.now_s, heard):
-                    for received in link.parse(wire.pack(message)):
+                    for received in decode_datagram(link.mav, wire.pack(message)):
                         for answer in server.handle(received):
                             link.send(answer)
                 server._tick()

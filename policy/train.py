@@ -12,7 +12,8 @@ step once ``learning_starts`` transitions are stored, episodes until the budget 
 - ``tensorboard/``: the same per episode, and the losses, as TensorBoard scalars;
 - ``checkpoint.pt``: everything an exact resume needs (agent with replay buffer,
   optimisers and generators, the env's random streams, the counters and moving windows),
-  written atomically every ``checkpoint_every`` episodes and at the end;
+  written atomically when the run starts, every ``checkpoint_every`` episodes and at the
+  end;
 - ``best_actor.pt``: the actor with the best 100-episode moving-average reward, saved
   when that average improves (the authors' selection), and ``final_actor.pt``: the last
   one; both policy files (:mod:`policy.policy_file`).
@@ -20,7 +21,13 @@ step once ``learning_starts`` transitions are stored, episodes until the budget 
 Resume (``resume=True``) continues from the checkpoint at an episode boundary: the CSV is
 cut back to the checkpoint's episode and the run goes on as if never interrupted — the
 same transitions, updates and weights, bit for bit, on the same machine and thread count.
-The budget may be raised on resume; the other settings must be the same.
+The budget may be raised on resume; the other settings must be the same. A directory
+without a run to resume (none, no ``settings.json`` or no checkpoint), a damaged
+checkpoint and other settings are refused before anything in it changes; a new run
+refuses a directory that already holds a run's files (the checks: :mod:`policy.run_dir`).
+Ctrl-C (SIGINT) ends training at the end of the step it comes in, with
+:class:`~policy.run_dir.TrainingInterrupted`, the directory resuming from its last
+checkpoint.
 """
 
 from __future__ import annotations
@@ -31,21 +38,32 @@ import json
 import math
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from policy.envs import AerialNavEnv, Fidelity, TerrestrialNavEnv
+from navstack import checks
+from policy.envs import FIDELITIES, AerialNavEnv, Fidelity, TerrestrialNavEnv
 from policy.fast_env import FastNavVectorEnv
 from policy.policy_file import TrainingRecord, atomic_save, git_commit, save_policy
 from policy.presets import check_preset, default_preset, preset
-from policy.tasks import Outcome, Protocol, Robot, TaskSpec, task
+from policy.run_dir import (
+    CHECKPOINT_NAME,
+    TrainingInterrupted,
+    check_new_run,
+    check_resumable,
+    check_same_run,
+    interrupt_between_steps,
+    truncate_csv,
+)
+from policy.tasks import PROTOCOLS, TASKS, Outcome, Protocol, Robot, TaskSpec, task
 from policy.td3 import TD3, TD3Batch, TD3Config
-from sitl.world import World, load_world
+from sitl.world import World, WorldError, load_world
 
 CSV_FIELDS = (
     "episode",
@@ -109,19 +127,42 @@ class TrainSettings:
     protocol: Protocol = "navstack"
 
     def __post_init__(self) -> None:
-        task(self.robot, self.protocol)  # a known robot and protocol
+        if self.robot not in TASKS:
+            raise checks.refuse("--robot", " or ".join(TASKS), self.robot)
+        if self.protocol not in PROTOCOLS:
+            raise checks.refuse("--protocol", " or ".join(PROTOCOLS), self.protocol)
+        if self.fidelity not in FIDELITIES:
+            raise checks.refuse("--fidelity", " or ".join(FIDELITIES), self.fidelity)
         if (self.episodes is None) == (self.steps is None):
-            raise ValueError("give exactly one budget: episodes or steps")
-        if (self.episodes or self.steps or 0) < 1:
-            raise ValueError("the budget must be at least 1")
-        if self.eta < 1 or self.checkpoint_every < 1 or self.envs < 1:
-            raise ValueError("eta, checkpoint_every and envs must be at least 1")
+            raise ValueError("give exactly one budget: --episodes or --steps")
+        for option, value in (("--episodes", self.episodes), ("--steps", self.steps),
+                              ("--eta", self.eta), ("--checkpoint-every", self.checkpoint_every),
+                              ("--envs", self.envs), ("--threads", self.threads)):  # fmt: skip
+            if value is not None:
+                checks.at_least(option, value, 1)
+        checks.at_least("--seed", self.seed, 0)
         if self.envs > 1 and self.fidelity != "fast":
-            raise ValueError("several envs per run need fidelity 'fast'")
-        if self.envs > 1 and self.td3_config().noise_free_every:
-            raise ValueError("noise-free episodes need one env per run")
+            raise ValueError("several --envs per run need --fidelity fast")
         if self.preset is not None:
-            check_preset(self.preset)
+            try:
+                check_preset(self.preset)
+            except ValueError as exc:
+                raise checks.OptionError(f"--{exc}") from None
+        if self.envs > 1 and self.td3_config().noise_free_every:
+            raise ValueError("noise-free episodes (the preset's) need one env per run: --envs 1")
+        try:
+            world = self.loaded_world
+        except WorldError as exc:
+            raise checks.OptionError(f"--world: {exc}") from None
+        if world.robot != self.robot:
+            raise checks.OptionError(
+                f"--world {world.name} is a world of the {world.robot} robot, not {self.robot}"
+            )
+
+    @cached_property
+    def loaded_world(self) -> World:
+        """The training world."""
+        return load_world(self.world_name())
 
     @property
     def spec(self) -> TaskSpec:
@@ -328,7 +369,7 @@ class _Member:
         self.command, self.commit = command, commit
         self.spec = settings.spec
         self.config = config = settings.td3_config()
-        world = load_world(settings.world_name())
+        world = settings.loaded_world
         self.loop: _SingleEnvLoop | _VectorEnvLoop = (
             _SingleEnvLoop(settings, world)
             if settings.envs == 1
@@ -337,17 +378,19 @@ class _Member:
         self.agent = TD3(self.loop.observation_space, self.loop.action_space, config)
         self.run = _Run()
         settings_path = out_dir / "settings.json"
-        checkpoint_path = out_dir / "checkpoint.pt"
+        checkpoint_path = out_dir / CHECKPOINT_NAME
+        state: dict[str, Any] | None = None
         if resume and checkpoint_path.exists():
-            _check_same_run(settings_path, settings)
-            # Our own file, with numpy generator states in it: not a weights-only load.
-            state = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-            self.agent.load_state_dict(state["agent"])
-            self.run.load_state_dict(state["run"])
-            _truncate_csv(out_dir / "episodes.csv", self.run.episodes)
-        elif settings_path.exists() and not resume:
-            raise FileExistsError(f"{out_dir} already holds a run; pass resume to continue it")
+            check_same_run(settings_path, settings)
+            state = _load_checkpoint(checkpoint_path, self.agent, self.run)
+            truncate_csv(out_dir / "episodes.csv", self.run.episodes)
+        else:
+            check_new_run(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
+        self.checkpoint_episodes = self.run.episodes
+        if state is None:  # a run stopped before its first checkpoint resumes from here
+            atomic_save({"agent": self.agent.state_dict(), "loop": None,
+                         "run": self.run.state_dict()}, checkpoint_path)  # fmt: skip
         record = {"settings": dataclasses.asdict(settings), "td3": dataclasses.asdict(config)}
         settings_path.write_text(json.dumps(record, indent=2) + "\n")
         from torch.utils.tensorboard import SummaryWriter
@@ -355,14 +398,14 @@ class _Member:
         self.writer = SummaryWriter(str(out_dir / "tensorboard"), purge_step=self.run.episodes)
         self.csv_file = (out_dir / "episodes.csv").open("a", newline="")
         self.rows = csv.DictWriter(self.csv_file, fieldnames=CSV_FIELDS)
-        if self.run.episodes == 0:
+        if self.csv_file.tell() == 0:
             self.rows.writeheader()
         self.done = _budget_spent(settings, self.run.episodes, self.agent.env_steps)
         self.updates_at_start = self.agent.learning_steps
         self.wall_at_start = self.run.wall_s
         self.metrics: dict[str, float] = {}
         self.ended: list[_Episode] = []
-        if self.run.episodes == 0:
+        if state is None or state["loop"] is None:
             self.loop.start(settings.seed)
         else:
             self.loop.restore(state["loop"])
@@ -440,7 +483,8 @@ class _Member:
             "loop": self.loop.snapshot(),
             "run": self.run.state_dict(),
         }
-        atomic_save(state, self.out_dir / "checkpoint.pt")
+        atomic_save(state, self.out_dir / CHECKPOINT_NAME)
+        self.checkpoint_episodes = self.run.episodes
 
     def save_actor(self, selection: str) -> None:
         s, run = self.settings, self.run
@@ -496,9 +540,17 @@ def train(
     """Train (or resume) one run into ``out_dir`` (see the module docstring).
 
     Raises:
-        FileExistsError: ``out_dir`` already holds a run and ``resume`` is false.
-        ValueError: on resume, the settings differ from the run's (other than a budget).
+        FileExistsError: ``out_dir`` is a file, or holds a run and ``resume`` is false.
+        ValueError: on resume, ``out_dir`` holds no run to resume
+            (:func:`policy.run_dir.check_resumable`), its checkpoint is damaged, or the
+            settings differ from the run's (other than a budget); nothing in ``out_dir``
+            is changed.
+        TrainingInterrupted: Ctrl-C; ``out_dir`` resumes from its last checkpoint.
     """
+    if resume:
+        check_resumable(Path(out_dir))
+    else:
+        check_new_run(Path(out_dir))
     return train_group([settings], [out_dir], resume=resume, command=command,
                        progress=progress)[0]  # fmt: skip
 
@@ -525,10 +577,19 @@ def train_group(
         torch.set_num_threads(settings[0].threads)
     commit = git_commit()
     commands = [command] * len(settings) if isinstance(command, str) else list(command)
-    members = [
-        _Member(s, d, resume, c, commit)
-        for s, d, c in zip(settings, out_dirs, commands, strict=True)
-    ]
+    with interrupt_between_steps() as interrupted:
+        members = [
+            _Member(s, d, resume, c, commit)
+            for s, d, c in zip(settings, out_dirs, commands, strict=True)
+        ]
+        return _train_members(members, progress, interrupted)
+
+
+def _train_members(
+    members: list[_Member], progress: bool, interrupted: Callable[[], bool]
+) -> list[TrainResult]:
+    """The lockstep loop of :func:`train_group`; ``interrupted()`` says whether Ctrl-C
+    came, looked at once a step."""
     started = time.perf_counter()
     bar = _progress_bar(members) if progress else None
     active = [m for m in members if not m.done]
@@ -536,6 +597,8 @@ def train_group(
         while active:
             batch = TD3Batch([m.agent for m in active]) if len(active) > 1 else None
             while True:
+                if interrupted():
+                    raise KeyboardInterrupt
                 for m in active:
                     m.act_and_step()
                 _learn(active, batch)
@@ -545,6 +608,8 @@ def train_group(
                 if finished:
                     active = [m for m in active if not m.done]
                     break
+    except KeyboardInterrupt:
+        raise TrainingInterrupted([m.checkpoint_episodes for m in members]) from None
     finally:
         if bar is not None:
             bar.close()
@@ -616,19 +681,19 @@ def _show_progress(bar: Any, members: list[_Member], started: float) -> None:
     bar.refresh()
 
 
-def _check_same_run(settings_path: Path, settings: TrainSettings) -> None:
-    saved = json.loads(settings_path.read_text())["settings"]
-    saved.setdefault("protocol", "navstack")  # a run from before protocols
-    mine = json.loads(json.dumps(dataclasses.asdict(settings)))  # as the file holds it
-    budget = {"episodes", "steps", "threads"}
-    differing = sorted(k for k in mine if k not in budget and saved.get(k) != mine[k])
-    if differing:
-        raise ValueError(f"resume with other settings than the run's: {differing}")
-
-
-def _truncate_csv(path: Path, episodes: int) -> None:
-    """Keep the header and the first ``episodes`` rows (those the checkpoint covers)."""
-    if not path.exists():
-        return
-    lines = path.read_text().splitlines(keepends=True)
-    path.write_text("".join(lines[: 1 + episodes]))
+def _load_checkpoint(path: Path, agent: TD3, run: _Run) -> dict[str, Any]:
+    """Restore ``agent`` and ``run`` from a checkpoint; ValueError for a file that is not a
+    whole checkpoint (the directory is left as it is)."""
+    try:
+        # Our own file, with numpy generator states in it: not a weights-only load.
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        if not isinstance(state, dict) or "loop" not in state:
+            raise TypeError("no checkpoint entries")
+        agent.load_state_dict(state["agent"])
+        run.load_state_dict(state["run"])
+    except Exception as exc:  # torch raises many types for a damaged or foreign file
+        raise ValueError(
+            f"{path}: damaged or not a checkpoint of this run ({type(exc).__name__}); "
+            "nothing was changed"
+        ) from None
+    return state

@@ -14,7 +14,13 @@ import torch
 
 from navstack.cli import main
 from policy.evaluate import episode_seeds, evaluate_policy, write_report
-from policy.policy_file import PolicyFileError, load_policy, save_policy
+from policy.policy_file import (
+    DIGEST_KEY,
+    PolicyFileError,
+    load_policy,
+    policy_digest,
+    save_policy,
+)
 from policy.tasks import AERIAL, TERRESTRIAL
 from policy.td3 import TD3
 from policy.train import CSV_FIELDS, TrainSettings, make_env, train, train_group
@@ -63,6 +69,7 @@ def test_train_writes_the_run(tmp_path: Path) -> None:
     assert result.learning_steps == result.env_steps - TINY_START_STEPS + 1
     assert any(p.name.startswith("events") for p in (out / "tensorboard").iterdir())
     policy = load_policy(out / "final_actor.pt", robot="terrestrial")
+    assert policy.verified  # it carries its digest
     assert policy.training.eta == 2 and policy.training.seed == 3
     assert policy.training.command == "test" and policy.training.episodes == 6
     assert policy.training.commit  # the checkout's commit, or "unknown"
@@ -134,6 +141,7 @@ def test_policy_file_rejects_bad_files(tmp_path: Path) -> None:
     ):
         copy = torch.load(good, weights_only=True)
         mutate(copy)
+        copy[DIGEST_KEY] = policy_digest(copy)  # consistent: the check under test refuses it
         bad = tmp_path / "bad.pt"
         torch.save(copy, bad)
         with pytest.raises(PolicyFileError, match=message):
@@ -274,5 +282,5 @@ def test_vector_env_runs_resume_exactly(tmp_path: Path) -> None:
     a = load_policy(straight / "final_actor.pt").actor.state_dict()
     b = load_policy(split / "final_actor.pt").actor.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
-    with pytest.raises(ValueError, match="fidelity 'fast'"):
+    with pytest.raises(ValueError, match="need --fidelity fast"):
         dataclasses.replace(settings, fidelity="full")
