@@ -26,7 +26,9 @@ clock, ``time_boot_ms``). The sources are merged by the nearest reading, as PX4'
 prevention merges its sensors.
 
 A task beam's sector is its share of the task's field of view: ``min(|spacing|, 360° /
-beams)`` wide, centred on the beam (the authors' counter-clockwise beams included). The
+beams)`` wide, centred on the beam (the authors' counter-clockwise beams included), less
+what lies nearer another beam (the authors' terrestrial beams overlap where their turn
+closes; so do a message's slots that span more than a turn). The
 beam reads the smallest range its sector holds, clipped to the task LIDAR's span; a sector
 with no reading reads the nearest range known anywhere in the field of view (never more
 free space than is known, and not an obstacle nobody saw), and is marked unknown: the
@@ -94,6 +96,22 @@ def _sector_cells(centre_deg: float, width_deg: float) -> NDArray[np.int64]:
     last = math.ceil(((start + width_deg) / CELL_DEG) - 0.5 - 1e-9)
     count = min(max(last - first, 1), CELLS)
     return np.arange(first, first + count, dtype=np.int64) % CELLS
+
+
+def _nearest_only(
+    arcs: list[NDArray[np.int64]], centres_deg: list[float]
+) -> list[NDArray[np.int64]]:
+    """Each arc's cells less those nearer another arc's centre. Arcs that overlap (a
+    layout whose slots or beams span more than a turn, as the authors' terrestrial beams
+    do: ten 39.1° steps) split at their midpoints, as the beams themselves would, instead
+    of the nearer range spreading over both; arcs that tile the circle keep every cell."""
+    centres = np.asarray(centres_deg, dtype=np.float64)
+    kept = []
+    for i, cells in enumerate(arcs):
+        angles = (cells + 0.5) * CELL_DEG
+        gaps = np.abs((angles[:, None] - centres[None, :] + 180.0) % 360.0 - 180.0)
+        kept.append(cells[gaps[:, i] <= gaps.min(axis=1)])  # a tie keeps the cell for both
+    return kept
 
 
 @dataclass
@@ -166,7 +184,8 @@ class ObstacleMap:
         self._sources: dict[tuple[Any, ...], _Source] = {}
         azimuths = np.degrees(lidar.azimuths_rad)
         width = min(abs(math.degrees(lidar.spacing_rad)), 360.0 / lidar.beams)
-        self._sectors = [_sector_cells(float(a), width) for a in azimuths]
+        centres = [float(a) for a in azimuths]
+        self._sectors = _nearest_only([_sector_cells(a, width) for a in centres], centres)
         self._fov_cells = np.unique(np.concatenate(self._sectors))
 
     def clear(self) -> None:
@@ -206,11 +225,13 @@ class ObstacleMap:
             raise ObstacleLayoutError("OBSTACLE_DISTANCE with a non-finite angle_offset")
         distances = np.asarray(msg.distances, dtype=np.int64)
         max_cm = int(msg.max_distance)
+        slots = np.flatnonzero(distances != UINT16_MAX).tolist()
+        centres = [offset + slot * increment for slot in slots]
+        arcs = _nearest_only([_arc_cells(c, increment) for c in centres], centres)
         cells, values = [], []
-        for slot in np.flatnonzero(distances != UINT16_MAX).tolist():
+        for slot, arc in zip(slots, arcs, strict=True):
             raw = int(distances[slot])
             metres = max_cm / 100.0 if raw > max_cm else raw / 100.0
-            arc = _arc_cells(offset + slot * increment, increment)
             cells.append(arc)
             values.append(np.full(len(arc), metres))
         key = ("OBSTACLE_DISTANCE", msg.get_srcSystem(), msg.get_srcComponent(),

@@ -4,7 +4,8 @@ task's beams, each case with its expectation worked out by hand from the layout.
 Beam sectors used below: the aerial task's beam k looks at −128.25° + 13.5°·k and owns
 ±6.75° around it (beam 9: [−13.5°, 0°), beam 10: [0°, 13.5°), beam 16: [81°, 94.5°),
 beam 17: [94.5°, 108°)); the terrestrial task's beam k looks at 36°·k, ±18°; the authors'
-terrestrial beam k at −39.09°·k (counter-clockwise), ±18° (360° / 10 beams).
+terrestrial beam k at −39.09°·k (counter-clockwise), ±18° (360° / 10 beams), less what lies
+nearer beam 0 for beam 9 (at 8.2°) and the reverse.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import pytest
 
 from mission.link import Message, mavlink
 from mission.obstacles import ObstacleLayoutError, ObstacleMap
-from policy.tasks import AERIAL, AUTHORS_TERRESTRIAL, TERRESTRIAL
+from policy.tasks import AERIAL, AUTHORS_AERIAL, AUTHORS_TERRESTRIAL, TERRESTRIAL
 
 UNKNOWN = 0xFFFF
 BODY = mavlink.MAV_FRAME_BODY_FRD
@@ -244,11 +245,13 @@ def test_counter_clockwise_beams() -> None:
 
 def test_the_task_layout_reads_each_beam_from_its_slot() -> None:
     """The SITL's own layout (the beams in OBSTACLE_DISTANCE's slots, a counter-clockwise
-    protocol written backwards): each beam reads exactly its slot."""
+    protocol written backwards): each beam reads exactly its slot, the authors' terrestrial
+    beams too, whose ten 39.09° slots overlap where the turn closes (beam 9, at 8.2°, would
+    otherwise read beam 0's nearer 0.5 m)."""
     from autopilot.hardware import LidarScan
     from autopilot.mavlink.telemetry.sensors import obstacle_distance_layout
 
-    for spec in (AERIAL, TERRESTRIAL):
+    for spec in (AERIAL, TERRESTRIAL, AUTHORS_AERIAL, AUTHORS_TERRESTRIAL):
         ranges = np.linspace(0.5, 3.0, spec.lidar.beams)
         layout = obstacle_distance_layout(
             LidarScan(0, spec.lidar.azimuths_rad, ranges, spec.lidar.min_range_m, 10.0)
