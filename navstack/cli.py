@@ -62,6 +62,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
+HIDDEN_MATMUL_HELP = (
+    "hidden layers' matmul operands in the learning step (bfloat16: faster on a CPU with "
+    "AVX-512 bf16 or AMX, much slower without; docs/policy.md)"
+)
+
+
 def _refuse(command: str, exc: Exception) -> int:
     """Say why ``navstack COMMAND`` does not run, on one line; exit status 2."""
     print(f"navstack {command}: {exc}", file=sys.stderr)
@@ -526,8 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--threads", type=_integer, help="torch threads (default: torch's)")
     train.add_argument(
         "--hidden-matmul", choices=HIDDEN_MATMULS, default="float32",
-        help="hidden layers' matmul operands in the learning step (bfloat16: faster, "
-        "docs/policy.md)",
+        help=HIDDEN_MATMUL_HELP,
     )  # fmt: skip
     train.add_argument(
         "--envs", type=_integer, default=1,
@@ -607,7 +612,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     reproduce.add_argument(
         "--hidden-matmul", choices=HIDDEN_MATMULS, default=study.hidden_matmul,
-        help="hidden layers' matmul operands in the learning step (bfloat16: faster)",
+        help=HIDDEN_MATMUL_HELP,
     )  # fmt: skip
     reproduce.add_argument(
         "--preset", help="TD3 preset of every run (policy/presets.py; default: each robot's)"
