@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import onnxruntime
+import page
 import torch
 
 from mission.bundled import bundled_policy
@@ -58,7 +59,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calls", type=int, default=2000, help="observations per round")
     parser.add_argument("--rounds", type=int, default=5)
+    page.add_arguments(parser)
     args = parser.parse_args()
+    with page.section("onnx_speed", "ONNX actor against the torch actor, per step", args):
+        race(args)
+
+
+def race(args: argparse.Namespace) -> None:
     torch.set_num_threads(1)
     print(f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
           f"onnxruntime {onnxruntime.__version__}, one thread each, batch 1")  # fmt: skip
