@@ -34,6 +34,10 @@ come back, then takes OFFBOARD again and resumes the goal, or aborts with a mess
 aborts the flight (:data:`EXIT_FAILSAFE`). Ctrl-C, or SIGINT or SIGTERM from elsewhere (a
 supervisor stopping the service, ``kill``), lands the copter or holds the rover before
 exiting (:data:`EXIT_INTERRUPTED`). A NACKed command is reported with its result.
+
+The module is somewhat over 700 lines because the sequence above is one class read top to
+bottom (:class:`OffboardController`, about 330 lines); the link, the obstacle map and the
+mission files live in their own modules.
 """
 
 from __future__ import annotations
