@@ -15,6 +15,7 @@ import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -413,13 +414,23 @@ UNREADABLE: list[tuple[str, list[str], str]] = [
 ]
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root reads a file whatever its mode")
 @pytest.mark.parametrize(("command", "options", "option"), UNREADABLE)
 def test_unreadable_files(
     workdir: Path, command: str, options: list[str], option: str,
-    capsys: pytest.CaptureFixture[str],
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
 ) -> None:  # fmt: skip
     locked = workdir / "locked"
     locked.write_text("")
     locked.chmod(0)
+    if os.geteuid() == 0:
+        # Root may read a file whatever its mode: the permission check answers as it would
+        # for any other user.
+        access = os.access
+
+        def user_access(path: Any, mode: int, **kwargs: Any) -> bool:
+            if Path(path).resolve() == locked.resolve() and mode & os.R_OK:
+                return False
+            return access(path, mode, **kwargs)
+
+        monkeypatch.setattr(os, "access", user_access)
     refused(command, [*options, "locked"], f"{option} locked", "not readable", capsys)
