@@ -101,7 +101,8 @@ MAVLINK_URL_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
 
 def mavlink_url(option: str, url: str) -> None:
     """A pymavlink connection: ``SCHEME:HOST:PORT`` (:data:`MAVLINK_URL_SCHEMES`), or the
-    path of a serial device that exists."""
+    path of a serial device that exists, with its baud rate as pymavlink takes it
+    (``DEVICE,BAUD``) or without."""
     scheme, _, address = url.partition(":")
     if scheme in MAVLINK_URL_SCHEMES:
         host, _, port_text = address.rpartition(":")
@@ -109,5 +110,12 @@ def mavlink_url(option: str, url: str) -> None:
             return
     elif Path(url).exists():
         return
-    accepted = f"{' / '.join(MAVLINK_URL_SCHEMES)}:HOST:PORT (port 1-65535) or a serial device"
+    else:
+        device, _, baud = url.rpartition(",")
+        if device and Path(device).exists() and baud.isdigit() and int(baud) > 0:
+            return
+    accepted = (
+        f"{' / '.join(MAVLINK_URL_SCHEMES)}:HOST:PORT (port 1-65535) or a serial device "
+        "(DEVICE or DEVICE,BAUD)"
+    )
     raise refuse(option, accepted, url)

@@ -239,6 +239,8 @@ FLY: list[Case] = [
     (["--connect", "udpin:127.0.0.1:0"], "--connect", "(port 1-65535)"),
     (["--connect", "udpin:127.0.0.1:70000"], "--connect", "(port 1-65535)"),
     (["--connect", "tcp:localhost"], "--connect", "HOST:PORT"),
+    (["--connect", "/dev/null,fast"], "--connect", "(DEVICE or DEVICE,BAUD)"),
+    (["--connect", "/no/such/tty,57600"], "--connect", "(DEVICE or DEVICE,BAUD)"),
     (["--policy", "missing.pt"], "--policy missing.pt", "no such file"),
     (["--policy", "a-dir"], "--policy a-dir", "not a file"),
     (["--goal", "1,x"], "--goal", "expected numbers X,Y[,Z]"),
