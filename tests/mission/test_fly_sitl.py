@@ -15,6 +15,7 @@ from mission.scenarios import load_scenario, run_scenario
 from mission.sitl_eval import evaluate_in_sitl
 from policy.evaluate import episode_seeds
 from policy.policy_file import load_policy
+from tests.untrained import untrained_authors_policy
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 
@@ -69,18 +70,7 @@ def test_an_authors_policy_flies_in_the_sitl_in_its_protocol(tmp_path: Path) -> 
     (counter-clockwise beams, backwards on the wire), the episode starts at the world's
     fixed start, and the controller flies the policy's raw observations (an untrained actor:
     the path, not the skill)."""
-    from policy.envs import TerrestrialNavEnv
-    from policy.policy_file import TrainingRecord, save_policy
-    from policy.presets import preset
-    from policy.tasks import AUTHORS_TERRESTRIAL
-    from policy.td3 import TD3
-
-    env = TerrestrialNavEnv(protocol="authors")
-    agent = TD3(env.observation_space, env.action_space, preset("authors-terrestrial", 2))
-    record = TrainingRecord(2, 0, "authors-terrestrial", "terrestrial-authors-train", "fast",
-                            0, 0, "test", "unknown", "final")  # fmt: skip
-    path = tmp_path / "authors.pt"
-    save_policy(path, agent.actor_state(), AUTHORS_TERRESTRIAL, record)
+    path = untrained_authors_policy(tmp_path)
     report, records = evaluate_in_sitl(
         load_policy(path), "terrestrial-authors-unknown", episodes=1, seed=0,
         work_dir=tmp_path / "sitl", say=lambda _: None,

@@ -31,6 +31,7 @@ from policy.tasks import (
     TaskSpec,
     task,
 )
+from tests.untrained import untrained_authors_policy
 
 
 def test_protocols_and_their_gymnasium_ids() -> None:
@@ -234,16 +235,9 @@ def test_the_best_model_rule_is_a_full_window_strictly_above_the_best() -> None:
 
 
 def test_a_policy_refuses_a_protocol_it_was_not_trained_for(tmp_path: Path) -> None:
-    from policy.policy_file import PolicyFileError, TrainingRecord, load_policy, save_policy
-    from policy.presets import preset
-    from policy.td3 import TD3
+    from policy.policy_file import PolicyFileError, load_policy
 
-    env = TerrestrialNavEnv(protocol="authors")
-    agent = TD3(env.observation_space, env.action_space, preset("authors-terrestrial", 2))
-    record = TrainingRecord(2, 0, "authors-terrestrial", "terrestrial-authors-train", "fast",
-                            1, 1, "test", "unknown", "final")  # fmt: skip
-    path = tmp_path / "authors.pt"
-    save_policy(path, agent.actor_state(), AUTHORS_TERRESTRIAL, record)
+    path = untrained_authors_policy(tmp_path)
     loaded = load_policy(path, protocol="authors")
     assert loaded.spec is AUTHORS_TERRESTRIAL and loaded.actor.output_range == 4.0
     with pytest.raises(PolicyFileError, match="trained for the 'authors' protocol, not 'navstack'"):

@@ -15,9 +15,9 @@ from mission.bundled import bundled_policy
 from navstack.cli import main
 from policy.onnx_export import export_onnx
 from policy.onnx_policy import OnnxPolicyError, load_onnx_policy
-from policy.policy_file import Policy, TrainingRecord, load_policy, save_policy
-from policy.tasks import AUTHORS_TERRESTRIAL
+from policy.policy_file import Policy, load_policy
 from policy.train import make_env
+from tests.untrained import untrained_authors_policy
 
 
 def _recorded_observations(policy: Policy, steps: int = 300) -> np.ndarray:
@@ -33,24 +33,11 @@ def _recorded_observations(policy: Policy, steps: int = 300) -> np.ndarray:
     return np.asarray(seen, dtype=np.float32)
 
 
-def _authors_actor(tmp_path: Path) -> Path:
-    """An untrained authors' terrestrial actor: its output range of 4 puts most actions
-    outside the bounds, where the clip decides them."""
-    from policy.presets import preset
-    from policy.td3 import TD3
-
-    env = make_env(AUTHORS_TERRESTRIAL)
-    agent = TD3(env.observation_space, env.action_space, preset("authors-terrestrial", 2))
-    record = TrainingRecord(2, 0, "authors-terrestrial", "terrestrial-authors-train", "fast",
-                            1, 1, "test", "unknown", "final")  # fmt: skip
-    path = tmp_path / "authors.pt"
-    save_policy(path, agent.actor_state(), AUTHORS_TERRESTRIAL, record)
-    return path
-
-
 @pytest.mark.parametrize("which", ["aerial", "terrestrial", "authors-terrestrial"])
 def test_the_exported_actor_acts_as_the_policy_file(tmp_path: Path, which: str) -> None:
-    source = _authors_actor(tmp_path) if which.startswith("authors") else bundled_policy(which)
+    source = (
+        untrained_authors_policy(tmp_path) if which.startswith("authors") else bundled_policy(which)
+    )
     policy = load_policy(source)
     out = tmp_path / "actor.onnx"
     assert main(["export", "--policy", str(source), "--out", str(out)]) == 0
