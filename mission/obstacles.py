@@ -227,7 +227,11 @@ class ObstacleMap:
         max_cm = int(msg.max_distance)
         slots = np.flatnonzero(distances != UINT16_MAX).tolist()
         centres = [offset + slot * increment for slot in slots]
-        arcs = _nearest_only([_arc_cells(c, increment) for c in centres], centres)
+        arcs = [_arc_cells(c, increment) for c in centres]
+        if slots and (slots[-1] - slots[0] + 1) * increment > 360.0:
+            # Only slots that span more than a turn overlap; the per-message cost stays off
+            # the common layouts.
+            arcs = _nearest_only(arcs, centres)
         cells, values = [], []
         for slot, arc in zip(slots, arcs, strict=True):
             raw = int(distances[slot])
