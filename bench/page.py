@@ -131,7 +131,8 @@ def section(name: str, title: str, args: argparse.Namespace) -> Iterator[None]:
 
 
 def command_line() -> str:
-    """The bench's command as run from the repository root, without ``--write-docs``."""
+    """The bench's command as run from the repository root, without ``--write-docs`` and
+    ``--note`` (the page shows the note apart)."""
     script = Path(sys.argv[0]).resolve()
     shown = script.relative_to(REPO).as_posix() if script.is_relative_to(REPO) else sys.argv[0]
     shown_args, skip = [], False
