@@ -59,6 +59,11 @@ def _keep_results(run_dir: Path, results: Path) -> None:
             shutil.copy2(path, copy)
 
 
+def _kept(run_dir: Path, results: Path) -> bool:
+    """Whether ``results`` holds the finished run ``run_dir``."""
+    return (results / "runs" / run_dir.name / DONE_NAME).exists()
+
+
 def _restore_results(results: Path, out_dir: Path) -> None:
     """Copy the finished runs kept in ``results`` into ``out_dir`` where it lacks them."""
     for done in sorted((results / "runs").glob(f"*/{DONE_NAME}")):
@@ -231,6 +236,9 @@ def run_study(settings: StudySettings, command: str = "") -> StudyResult:
         if done.exists():
             summaries[spec.key] = json.loads(done.read_text())
             skipped.append(spec.key)
+            if settings.results is not None and not _kept(Path(spec.run_dir), settings.results):
+                # Finished while the results were not kept (stopped before, or no --results).
+                _keep_results(Path(spec.run_dir), settings.results)
     pending = sorted((s for s in specs if s.key not in summaries), key=lambda s: -s.cost)
     failed: dict[str, str] = {}
     ran: list[str] = []

@@ -445,3 +445,16 @@ def test_results_keep_finished_runs_and_a_fresh_directory_resumes_from_them(
     assert (
         main([*argv, "--protocol", "navstack", "--out", str(other), "--results", str(results)]) == 2
     )
+
+
+def test_results_keep_runs_that_finished_before_they_were_asked_for(tmp_path: Path) -> None:
+    """A run that finished in the study directory but never reached the results (a study
+    stopped between a run's end and its keeping, or one started without ``--results``) is
+    kept when the study runs again with them."""
+    argv = ["reproduce", *TINY_ARGS, "--robots", "terrestrial", "--etas", "2", "--seeds", "1",
+            "--out", str(tmp_path / "study")]  # fmt: skip
+    assert main(argv) == 0
+    results = tmp_path / "results"
+    assert main([*argv, "--results", str(results)]) == 0
+    kept = results / "runs" / "terrestrial-eta2-seed0"
+    assert (kept / "study-run.json").exists() and (kept / "episodes.csv").exists()
