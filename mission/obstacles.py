@@ -25,15 +25,21 @@ covered it and expires :attr:`ObstacleMap.stale_s` after it (vehicle time: the c
 clock, ``time_boot_ms``). The sources are merged by the nearest reading, as PX4's collision
 prevention merges its sensors.
 
-A task beam's sector is its share of the task's field of view: ``min(|spacing|, 360° /
-beams)`` wide, centred on the beam (the authors' counter-clockwise beams included), less
-what lies nearer another beam (the authors' terrestrial beams overlap where their turn
-closes; so do a message's slots that span more than a turn). The
-beam reads the smallest range its sector holds, clipped to the task LIDAR's span; a sector
-with no reading reads the nearest range known anywhere in the field of view (never more
-free space than is known, and not an obstacle nobody saw), and is marked unknown: the
-controller's collision rule looks only at known beams, and the flight stops when the
-unknown share of the field of view passes its threshold.
+A task beam reads what its ray meets, as the task's LIDAR beam (a ray) would: the nearest
+of the readings whose arcs cover the beam's bearing, so in PX4's 72 sectors of 5° the one
+sector the ray falls in. Where no reading covers the bearing (a sparse ring, the edge of a
+camera's view) the beam reads the smallest range in its sector: its share of the task's
+field of view, ``min(|spacing|, 360° / beams)`` wide, centred on the beam (the authors'
+counter-clockwise beams included), less what lies nearer another beam (the authors'
+terrestrial beams overlap where their turn closes; so do a message's slots that span more
+than a turn). Taking the smallest range over the whole sector for every beam would show a
+rover's policy a post 18° off a beam as standing on it: through PX4's 72 sectors the
+bundled terrestrial policy then timed out in 8 of 50 episodes its own beams finish. The
+range is clipped to the task LIDAR's span; a sector with no reading at all reads the
+nearest range known anywhere in the field of view (never more free space than is known,
+and not an obstacle nobody saw), and is marked unknown: the controller's collision rule
+looks only at known beams, and the flight stops when the unknown share of the field of
+view passes its threshold.
 """
 
 from __future__ import annotations
@@ -114,6 +120,14 @@ def _nearest_only(
     return kept
 
 
+def _ray_cells(bearing_deg: float) -> NDArray[np.int64]:
+    """The cell a ray along ``bearing_deg`` runs in; both cells for a bearing on their
+    common edge (an arc that ends there still covers the ray)."""
+    position = bearing_deg / CELL_DEG
+    cells = {math.floor(position - 1e-9), math.floor(position + 1e-9)}
+    return np.array(sorted(cells), dtype=np.int64) % CELLS
+
+
 @dataclass
 class _Source:
     """One sensor's cells: the newest reading of each [m] (NaN: none) and when [ms]."""
@@ -186,6 +200,7 @@ class ObstacleMap:
         width = min(abs(math.degrees(lidar.spacing_rad)), 360.0 / lidar.beams)
         centres = [float(a) for a in azimuths]
         self._sectors = _nearest_only([_sector_cells(a, width) for a in centres], centres)
+        self._rays = [_ray_cells(a) for a in centres]
         self._fov_cells = np.unique(np.concatenate(self._sectors))
 
     def clear(self) -> None:
@@ -274,10 +289,12 @@ class ObstacleMap:
         for source in self._sources.values():
             merged = np.fmin(merged, source.body_view(yaw_deg, now_ms, stale_ms))
         ranges = np.full(lidar.beams, np.nan)
-        for beam, cells in enumerate(self._sectors):
-            sector = merged[cells]
-            if not np.all(np.isnan(sector)):
-                ranges[beam] = np.nanmin(sector)
+        for beam, (ray, sector) in enumerate(zip(self._rays, self._sectors, strict=True)):
+            for cells in (ray, sector):
+                seen = merged[cells]
+                if not np.all(np.isnan(seen)):
+                    ranges[beam] = np.nanmin(seen)
+                    break
         known = ~np.isnan(ranges)
         fill = float(np.min(ranges[known])) if known.any() else lidar.min_range_m
         ranges[~known] = fill

@@ -1,7 +1,8 @@
 """The obstacle map: OBSTACLE_DISTANCE in any layout and DISTANCE_SENSOR rangefinders as the
 task's beams, each case with its expectation worked out by hand from the layout.
 
-Beam sectors used below: the aerial task's beam k looks at −128.25° + 13.5°·k and owns
+A beam reads the reading its ray runs in, or without one the nearest in its sector. Beam
+bearings and sectors used below: the aerial task's beam k looks at −128.25° + 13.5°·k and owns
 ±6.75° around it (beam 9: [−13.5°, 0°), beam 10: [0°, 13.5°), beam 16: [81°, 94.5°),
 beam 17: [94.5°, 108°)); the terrestrial task's beam k looks at 36°·k, ±18°; the authors'
 terrestrial beam k at −39.09°·k (counter-clockwise), ±18° (360° / 10 beams), less what lies
@@ -73,16 +74,38 @@ def distance_sensor(
 
 
 def test_integer_increment_in_the_body_frame() -> None:
-    """72 × 5° (PX4's map): slot 0 spans [−2.5°, 2.5°), touching beams 9 and 10; slot 18
-    (90°) lies in beam 16's sector."""
+    """72 × 5° (PX4's map): slot 18 spans [87.5°, 92.5°) and holds beam 16's ray (87.75°);
+    slot 0 spans [−2.5°, 2.5°), between the rays of beams 9 (−6.75°, slot 71) and 10
+    (6.75°, slot 1), so with those slots read no beam sees it."""
     grid = ObstacleMap(AERIAL.lidar)
     grid.take(obstacle_distance({0: 200, 18: 350}, fill=500), now_ms=0)
     view = grid.view(0.0, now_ms=0)
     expected = np.full(20, 5.0)
-    expected[[9, 10]] = 2.0
     expected[16] = 3.5
     np.testing.assert_allclose(view.ranges_m, expected)
     assert view.known.all() and view.unknown_fraction == 0.0
+
+
+def test_a_beam_whose_ray_meets_no_reading_reads_its_sector() -> None:
+    """Slot 0 alone ([−2.5°, 2.5°)): the rays of beams 9 and 10 meet nothing, so each reads
+    the nearest reading in its sector ([−13.5°, 0°) and [0°, 13.5°)), slot 0's 2 m."""
+    grid = ObstacleMap(AERIAL.lidar)
+    grid.take(obstacle_distance({0: 200}), now_ms=0)
+    view = grid.view(0.0, now_ms=0)
+    assert np.flatnonzero(view.known).tolist() == [9, 10]
+    np.testing.assert_allclose(view.ranges_m[[9, 10]], 2.0)
+
+
+def test_a_post_beside_a_beam_is_not_on_it() -> None:
+    """The terrestrial task's beam 0 looks straight ahead and its sector is ±18°; a post 15°
+    to the right, in PX4's slot 3 ([12.5°, 17.5°)), with open space (3.5 m) in every other
+    slot, leaves beam 0 reading its own slot's open space: the task's LIDAR ray would pass
+    the post by. Beam 1's ray (36°) lies in slot 7, also open."""
+    grid = ObstacleMap(TERRESTRIAL.lidar)
+    grid.take(obstacle_distance({3: 40}, fill=351, max_cm=350), now_ms=0)
+    view = grid.view(0.0, now_ms=0)
+    np.testing.assert_allclose(view.ranges_m, 3.5)
+    assert view.known.all()
 
 
 def test_increment_f_overrides_the_integer_increment() -> None:
@@ -326,15 +349,16 @@ def test_forward_depth_camera_with_a_fine_increment() -> None:
 def test_ring_of_eight_rangefinders() -> None:
     """Eight DISTANCE_SENSORs facing MAV_SENSOR_ROTATION_NONE, YAW_45 … YAW_315, 45° each
     (a TeraRanger Tower-like ring): the whole circle is known; each task beam reads the
-    nearest rangefinder whose cone touches its sector."""
+    rangefinder whose cone its ray runs in."""
     grid = ObstacleMap(TERRESTRIAL.lidar)
     for k in range(8):
         grid.take(distance_sensor(100 + 10 * k, k, math.radians(45), sensor_id=k), now_ms=0)
     view = grid.view(0.0, now_ms=0)
     assert view.unknown_fraction == 0.0
-    # Beam 1 [18°, 54°) meets sensors 0 ([−22.5°, 22.5°)) and 1 ([22.5°, 67.5°)).
-    assert view.ranges_m[1] == pytest.approx(1.0)
-    # Beam 5 [162°, 198°) lies in sector 4 ([157.5°, 202.5°)) alone.
+    # Beam 1's ray (36°) runs in sensor 1's cone ([22.5°, 67.5°)), although its sector
+    # [18°, 54°) also meets sensor 0's ([−22.5°, 22.5°)) nearer 1.0 m.
+    assert view.ranges_m[1] == pytest.approx(1.1)
+    # Beam 5's ray (180°) runs in sensor 4's cone ([157.5°, 202.5°)).
     assert view.ranges_m[5] == pytest.approx(1.4)
 
 
