@@ -348,6 +348,10 @@ class OffboardController:
             link.set_message_rate(message_id, rate)
         link.wait(self._healthy, s.health_timeout_s, "the vehicle's pre-arm checks to pass")
         self._wait_for_obstacle_information()
+        # Everything the takeoff needs is asked before arming: a copter left armed on the
+        # ground disarms itself (COM_DISARM_PRFLT), and over a lossy link the retries of
+        # these requests outlasted it.
+        takeoff_amsl_m = self._takeoff_altitude_amsl() if self.aerial else math.nan
         ack = link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
         if not ack.accepted:
             reason = link.texts[-1] if link.texts else "no reason given"
@@ -355,7 +359,7 @@ class OffboardController:
         link.wait(lambda: link.armed, 5.0, "the vehicle to report armed")
         self.say("armed")
         if self.aerial:
-            self._take_off()
+            self._take_off(takeoff_amsl_m)
         self._enter_offboard()
 
     def _healthy(self) -> bool:
@@ -388,18 +392,22 @@ class OffboardController:
                 "DISTANCE_SENSOR there",
             ) from None
 
-    def _take_off(self) -> None:
+    def _takeoff_altitude_amsl(self) -> float:
+        """The takeoff's target altitude AMSL [m]: the height wanted above the home the
+        vehicle publishes before arming (where it stands, the home arming sets)."""
         link, height = self.link, self.settings.takeoff_alt_m
         # PX4 raises a takeoff below MIS_TAKEOFF_ALT to it: set it to the height wanted.
         held = link.set_param("MIS_TAKEOFF_ALT", height)
         if not math.isclose(held, height, abs_tol=1e-3):
             raise FlightAbortError(EXIT_REFUSED, f"MIS_TAKEOFF_ALT {height} m refused ({held})")
+        link.last.pop("HOME_POSITION", None)  # an earlier episode's home is not this one's
         link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
         link.wait(lambda: "HOME_POSITION" in link.last, 5.0, "HOME_POSITION")
-        home_amsl = link.last["HOME_POSITION"].altitude / 1000.0
-        ack = link.command(
-            mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, home_amsl + height)
-        )
+        return float(link.last["HOME_POSITION"].altitude) / 1000.0 + height
+
+    def _take_off(self, altitude_amsl_m: float) -> None:
+        link, height = self.link, self.settings.takeoff_alt_m
+        ack = link.command(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, altitude_amsl_m))
         if not ack.accepted:
             reason = link.texts[-1] if link.texts else "no reason given"
             raise FlightAbortError(EXIT_REFUSED, f"takeoff refused ({ack.result_name}): {reason}")
