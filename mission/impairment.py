@@ -72,13 +72,15 @@ class Impairment:
 
 
 class _Direction:
-    """One way through the proxy: its draws and its counts."""
+    """One way through the proxy: its draws, its counts, and when [s, ``time.monotonic``]
+    each lost datagram arrived."""
 
     def __init__(self, impairment: Impairment, rng: np.random.Generator) -> None:
         self.impairment = impairment
         self.rng = rng
         self.received = 0
         self.lost = 0
+        self.lost_at: list[float] = []
         self.duplicated = 0
         self.reordered = 0
 
@@ -89,6 +91,7 @@ class _Direction:
         self.received += 1
         if self.rng.random() < imp.loss or cut:
             self.lost += 1
+            self.lost_at.append(now)
             return []
         copies = 1
         if self.rng.random() < imp.duplicate:
@@ -113,7 +116,7 @@ class ImpairedLink:
     Attributes:
         port: the proxy's own port: give it to the vehicle as its offboard remote.
         to_controller, to_vehicle: each direction's counts (received, lost, duplicated,
-            reordered).
+            reordered) and the arrival times of its lost datagrams (``lost_at``).
     """
 
     def __init__(self, controller_port: int, impairment: Impairment) -> None:

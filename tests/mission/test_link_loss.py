@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +60,7 @@ def test_rover_rides_out_a_lost_link(tmp_path: Path) -> None:
     modes: list[FlightMode | None] = []
     outage_s = 2.5
     cut_at: list[int] = []
+    cut_started_s: list[float] = []
     try:
         with running_sitl(
             tmp_path,
@@ -72,6 +74,7 @@ def test_rover_rides_out_a_lost_link(tmp_path: Path) -> None:
 
             def cut() -> None:
                 cut_at.append(len(setpoints))
+                cut_started_s.append(time.monotonic())
                 proxy.cut(outage_s)
 
             def watch(msg: Message) -> None:
@@ -95,8 +98,12 @@ def test_rover_rides_out_a_lost_link(tmp_path: Path) -> None:
             assert sitl.process.poll() is None
     finally:
         proxy.close()
-    # Hearing nothing, the controller (paced on the vehicle's clock) sent nothing to lose.
-    assert proxy.to_controller.lost > 0 and proxy.to_vehicle.lost == 0
+    # Hearing nothing, the controller (paced on the vehicle's clock) sent nothing to lose,
+    # but for the answer to what it heard just before the cut (a loaded machine can hold
+    # that back a few tens of milliseconds).
+    assert proxy.to_controller.lost > 0
+    late = [t - cut_started_s[0] for t in proxy.to_vehicle.lost_at if t > cut_started_s[0] + 0.2]
+    assert not late, late
     assert report.exit_code == EXIT_OK, (report.reason, said)
     assert report.goals[0].outcome == "reached"
     assert any(line.startswith("link lost") for line in said), said
