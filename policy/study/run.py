@@ -50,13 +50,19 @@ besides its directory and resumes from (:attr:`StudySettings.results`)."""
 
 
 def _keep_results(run_dir: Path, results: Path) -> None:
-    """Copy a finished run's :data:`RESULT_FILES` to ``results/runs/<run>``."""
+    """Copy a finished run's :data:`RESULT_FILES` to ``results/runs/<run>``, the study
+    directory's and the results' absolute paths written ``<study>`` and ``<results>``:
+    kept results are meant to be committed, and those paths are one machine's."""
     target = results / "runs" / run_dir.name
+    local = {str(run_dir.parent.parent.resolve()): "<study>", str(results.resolve()): "<results>"}
     for pattern in RESULT_FILES:
         for path in run_dir.glob(pattern):
             copy = target / path.relative_to(run_dir)
             copy.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(path, copy)
+            data = path.read_bytes()  # bytes: the CSVs' line ends stay as written
+            for absolute in sorted(local, key=len, reverse=True):
+                data = data.replace(absolute.encode(), local[absolute].encode())
+            copy.write_bytes(data)
 
 
 def _kept(run_dir: Path, results: Path) -> bool:

@@ -436,6 +436,8 @@ def test_results_keep_finished_runs_and_a_fresh_directory_resumes_from_them(
     kept = results / "runs" / "terrestrial-eta2-seed0"
     assert (kept / "study-run.json").exists() and (kept / "episodes.csv").exists()
     assert not list(kept.rglob("*.pt")) and not list(kept.rglob("*.npz"))  # no weights
+    kept_text = "".join(f.read_text() for f in kept.rglob("*") if f.is_file())
+    assert str(tmp_path) not in kept_text and "<study>" in kept_text  # no machine paths
     fresh = tmp_path / "fresh"
     assert main([*argv, "--out", str(fresh), "--results", str(results)]) == 0
     assert not (fresh / "runs" / "terrestrial-eta2-seed0" / "checkpoint.pt").exists()
