@@ -187,11 +187,6 @@ def _sitl(args: argparse.Namespace) -> int:
     return run_sitl(settings)
 
 
-def _command_line() -> str:
-    """The command as typed, for the policy files of ``navstack train``."""
-    return " ".join(["navstack", *sys.argv[1:]])
-
-
 def _train(args: argparse.Namespace) -> int:
     from policy.precision import matmul_overrides
     from policy.run_dir import TrainingInterrupted
@@ -217,7 +212,7 @@ def _train(args: argparse.Namespace) -> int:
             overrides=matmul_overrides(args.hidden_matmul),
             protocol=args.protocol,
         )
-        result = train(settings, out, resume=args.resume is not None, command=_command_line())
+        result = train(settings, out, resume=args.resume is not None, command=args.command_line)
     except TrainingInterrupted as stop:
         print(
             f"navstack train: interrupted; {out} resumes from its checkpoint at episode "
@@ -384,8 +379,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             results=args.results,
             force=args.force,
         )
-        # Shell-quoted, so that the report's command can be run again as it stands.
-        result = run_study(settings, command=shlex.join(["navstack", *sys.argv[1:]]))
+        result = run_study(settings, command=args.command_line)
     except ValueError as exc:
         return _refuse("reproduce", exc)
     print(result.summary_line())
@@ -654,7 +648,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run the command ``argv`` (``None``: this process's arguments); its exit status."""
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(arguments)
+    # What training and the study record, shell-quoted so that it runs again as it stands.
+    args.command_line = shlex.join(["navstack", *arguments])
     handler: Handler = args.handler
     command = args.command if args.command != "worlds" else f"worlds {args.worlds_command}"
     try:

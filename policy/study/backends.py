@@ -139,13 +139,21 @@ def run_ray(
         # the runs (two tiny runs: 140 s instead of 20 s here), and the runs are the
         # work. Read by the raylet ray.init starts.
         os.environ.setdefault("RAY_worker_niceness", "0")
-    if not address or _is_loopback(address):
+    loopback = not address or _is_loopback(address)
+    if loopback:
         # One machine, no cluster: every Ray socket on 127.0.0.1 (otherwise Ray binds the
         # address other hosts would reach it by, even when told 127.0.0.1, and rewrites
-        # a 127.0.0.1 head address to that one, where a loopback head is not). Read
-        # when ray is first imported.
+        # a 127.0.0.1 head address to that one, where a loopback head is not). The
+        # processes ray.init starts read it from their environment.
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     import ray
+    from ray._private import ray_constants
+
+    if loopback and os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] == "0":
+        # This process read it when it first imported ray, which may have been before the
+        # line above (a caller that imported ray itself): its copy decides which address
+        # the driver gives the head.
+        ray_constants.ENABLE_RAY_CLUSTER = False
 
     started_here = False
     if not ray.is_initialized():

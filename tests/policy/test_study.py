@@ -61,12 +61,10 @@ def _no_nan(text: str) -> Any:
 
 @pytest.fixture(scope="module")
 def tiny_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A whole tiny study, through the command-line entry point and the process pool."""
+    """A whole tiny study, through the command-line entry point and the process pool (the
+    command it records is the one ``main`` was given, not this process's arguments)."""
     out = tmp_path_factory.mktemp("study")
-    argv = ["reproduce", *TINY_ARGS, "--out", str(out)]
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(sys, "argv", ["navstack", *argv])
-        assert main(argv) == 0
+    assert main(["reproduce", *TINY_ARGS, "--out", str(out)]) == 0
     return out
 
 
@@ -355,13 +353,20 @@ def test_ray_backend_runs_a_sweep_on_a_local_head(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """run_study starts a local Ray head on 127.0.0.1 (2 CPUs, no dashboard, no usage
-    reports, workers not niced), runs one task per run through it, and shuts it down."""
-    # What run_study sets before it imports ray (restored after the test): no usage
-    # reports, workers not niced, loopback only.
+    reports, workers not niced), runs one task per run through it, and shuts it down.
+
+    ray is imported here first, before run_study sets the variable that keeps it on
+    loopback, as by a caller that imported it itself: the head must still be on
+    127.0.0.1."""
+    # What run_study sets (restored after the test): no usage reports, workers not niced,
+    # loopback only.
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
     monkeypatch.setenv("RAY_worker_niceness", "0")
-    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    monkeypatch.delenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", raising=False)
     ray = pytest.importorskip("ray")
+    from ray._private import ray_constants
+
+    monkeypatch.setattr(ray_constants, "ENABLE_RAY_CLUSTER", True)  # as read without it
     assert not ray.is_initialized()
     shutdown = ray.shutdown
     addresses: list[str] = []
