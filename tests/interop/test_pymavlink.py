@@ -8,6 +8,7 @@ PX4's bytewise integer encoding, a mission downloads exactly as it was uploaded,
 
 from __future__ import annotations
 
+import contextlib
 import json
 import struct
 import subprocess
@@ -21,6 +22,7 @@ import pytest
 
 from tests.interop.harness import (
     NAN,
+    ParamInfo,
     Peer,
     Sitl,
     bytewise_int,
@@ -50,8 +52,16 @@ def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sitl]:
         yield running
 
 
+@pytest.fixture(scope="module")
+def registry() -> dict[str, ParamInfo]:
+    """The copter's parameters at their defaults, built before a test's peer connects:
+    the first build in a process takes seconds, in which the vehicle's telemetry would
+    fill the peer's unread socket and the answers that follow would be dropped."""
+    return copter_registry()
+
+
 @pytest.fixture
-def gcs(sitl: Sitl) -> Iterator[Peer]:
+def gcs(sitl: Sitl, registry: dict[str, ParamInfo]) -> Iterator[Peer]:
     with peer(sitl.gcs_port, sitl.sysid) as p:
         yield p
 
@@ -71,8 +81,10 @@ def param_read(gcs: Peer, name: str = "", index: int = -1) -> object:
     )
 
 
-def test_parameter_list_is_complete_and_matches_the_registry(gcs: Peer) -> None:
-    expected = copter_registry()
+def test_parameter_list_is_complete_and_matches_the_registry(
+    gcs: Peer, registry: dict[str, ParamInfo]
+) -> None:
+    expected = registry
     values = fetch_params(gcs)
     counts = {m.param_count for m in values.values()}  # type: ignore[attr-defined]
     names = [values[i].param_id for i in sorted(values)]  # type: ignore[attr-defined]
@@ -95,7 +107,27 @@ def test_parameter_list_is_complete_and_matches_the_registry(gcs: Peer) -> None:
     print(f"parameters: {ints} integer (bytewise INT32), {len(names) - ints} REAL32")
 
 
-def test_param_set_round_trips_float_and_bytewise_int(sitl: Sitl, gcs: Peer) -> None:
+@contextlib.contextmanager
+def restored(gcs: Peer, names: list[str]) -> Iterator[None]:
+    """Set the parameters ``names`` back to their values before the block: the vehicle is
+    the module's, and the other tests read its parameter list."""
+    before = {name: param_read(gcs, name) for name in names}
+    yield
+    for name, value in before.items():
+        answer = param_set(gcs, name, value.param_value, value.param_type)  # type: ignore[attr-defined]
+        assert answer.param_value == value.param_value, name  # type: ignore[attr-defined]
+
+
+def test_param_set_round_trips_float_and_bytewise_int(
+    sitl: Sitl, gcs: Peer, registry: dict[str, ParamInfo]
+) -> None:
+    booleans = [n for n, p in registry.items() if p.kind is bool]
+    with restored(gcs, ["MPC_XY_P", "COM_OBL_RC_ACT", *booleans[:1]]):
+        param_set_round_trips(sitl, gcs, booleans[:1])
+
+
+def param_set_round_trips(sitl: Sitl, gcs: Peer, booleans: list[str]) -> None:
+    """The checks of the test above, on the parameters it restores afterwards."""
     real32, int32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32
     # A float parameter.
     answer = param_set(gcs, "MPC_XY_P", 1.2, real32)
@@ -118,8 +150,7 @@ def test_param_set_round_trips_float_and_bytewise_int(sitl: Sitl, gcs: Peer) -> 
     assert answer.param_value == f32(1.2)  # type: ignore[attr-defined]
     gcs.wait(lambda: sum("Param:" in t for t in gcs.texts) >= 3, 3.0, "3 refusal texts")
     # A boolean parameter, if the vehicle has one: INT32 too, 0 or 1 only.
-    booleans = [n for n, p in copter_registry().items() if p.kind is bool]
-    for name in booleans[:1]:
+    for name in booleans:
         flipped = 0 if param_read(gcs, name).param_value != 0 else 1  # type: ignore[attr-defined]
         answer = param_set(gcs, name, as_float_bytes(flipped), int32)
         assert bytewise_int(answer.param_value) == flipped  # type: ignore[attr-defined]
@@ -129,7 +160,7 @@ def test_param_set_round_trips_float_and_bytewise_int(sitl: Sitl, gcs: Peer) -> 
     stored = json.loads((sitl.log.parent / f"params-{sitl.instance}.json").read_text())
     assert stored["MPC_XY_P"] == pytest.approx(1.2)
     assert stored["COM_OBL_RC_ACT"] == 2
-    print(f"\nparam set: MPC_XY_P 1.2 (REAL32), COM_OBL_RC_ACT 2 (INT32 bytewise), {booleans[:1]}")
+    print(f"\nparam set: MPC_XY_P 1.2 (REAL32), COM_OBL_RC_ACT 2 (INT32 bytewise), {booleans}")
 
 
 # Mission items in every frame navstack takes, with the parameters it keeps.
