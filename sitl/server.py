@@ -23,7 +23,6 @@ sends what is due; no step is ever skipped, so a run is as deterministic as its 
 
 from __future__ import annotations
 
-import contextlib
 import math
 import select
 import socket
@@ -46,6 +45,7 @@ from autopilot.mavlink.framing import StreamDecoder, decode_datagram, is_trusted
 from autopilot.mavlink.missions import MissionProtocol
 from autopilot.mavlink.offboard import OffboardReceiver
 from autopilot.mavlink.params import ParamProtocol
+from autopilot.mavlink.sending import send_on_all
 from autopilot.mavlink.signing import LinkSigning, load_key
 from autopilot.mavlink.streams import StreamScheduler
 from autopilot.mavlink.telemetry import OBSTACLE_LAYOUTS, Telemetry, answer_timesync
@@ -156,8 +156,11 @@ class UdpLink(_Link):
 
     def transmit(self, frame: bytes) -> None:
         # Nobody listening (ECONNREFUSED on loopback) is normal: UDP is fire and forget.
-        with contextlib.suppress(OSError):
+        # (try/except, not contextlib.suppress: this runs for every frame on every link.)
+        try:  # noqa: SIM105
             self.sock.sendto(frame, self.remote)
+        except OSError:
+            pass
 
     def receive(self) -> list[Message]:
         messages: list[Message] = []
@@ -346,9 +349,9 @@ class SitlServer:
             self._broadcast(outgoing)
 
     def _broadcast(self, messages: Iterable[Message]) -> None:
+        codecs = [link.mav for link in self.links]
         for message in messages:
-            for link in self.links:
-                link.send(message)
+            send_on_all(message, codecs)
 
     # ------------------------------------------------------------------ the loop
 
