@@ -6,7 +6,10 @@ max``, the real-time factor and its ratio to the bare physics model measured alo
 then the COMMAND_LONG -> COMMAND_ACK round trip to a `navstack sitl` process on loopback,
 against a bare pymavlink echo between two processes (the floor any MAVLink vehicle in
 Python could reach here). ``--breakdown`` then runs each vehicle once more with its parts
-timed (:data:`PARTS`) and prints what each costs per second of sim time.
+timed (:data:`PARTS`) and prints what each costs per second of sim time, and once more
+under cProfile to count the Python calls a sim second takes: a figure the machine's load
+does not move, from which follows what the targets (:data:`TARGETS`) leave per call beside
+the physics alone.
 
 The real-time factors are the medians of ``--runs`` runs (each alternating the stack and
 the physics, after a short run that is not counted); beside them stands the stack's CPU
@@ -21,6 +24,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import cProfile
+import pstats
 import socket
 import statistics
 import subprocess
@@ -172,6 +177,48 @@ def breakdown(kind: VehicleKind, sim_seconds: float) -> tuple[float, dict[str, f
     return sim_seconds / wall, ms
 
 
+TARGETS = {VehicleKind.COPTER: 100.0, VehicleKind.ROVER: 200.0}
+"""The real-time factors asked of the whole stack (ArduPilot's C++ SITL runs its autotests
+at about 100x)."""
+
+
+def calls_per_sim_second(kind: VehicleKind, sim_seconds: float) -> float:
+    """Python function calls (and calls of C functions from Python) per sim second of the
+    whole stack, counted by cProfile: a count that, unlike a time, does not depend on the
+    machine's load."""
+    with served_vehicle(kind) as server:
+        profile = cProfile.Profile()
+        profile.enable()
+        server.run(sim_seconds)
+        profile.disable()
+    stats = pstats.Stats(profile)
+    return float(stats.total_calls) / sim_seconds  # type: ignore[attr-defined]
+
+
+def budget_table(
+    speeds: dict[VehicleKind, list[tuple[float, float, float]]], calls: dict[VehicleKind, float]
+) -> str:
+    """Markdown: per vehicle, what a sim second costs now, in CPU time (the median of the
+    runs) and in calls, and what its target leaves for those calls beside the physics."""
+    lines = [
+        "| vehicle | now [ms CPU per sim second] | calls per sim second | now [µs per call] "
+        "| target [x] | target [ms per sim second] | of it the physics alone [ms] "
+        "| left per call at today's calls [µs] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for kind, runs in speeds.items():
+        cpu_ms = statistics.median(run[1] for run in runs)
+        physics_ms = 1e3 / statistics.median(run[2] for run in runs)
+        target_ms = 1e3 / TARGETS[kind]
+        left_us = (target_ms - physics_ms) * 1e3 / calls[kind]
+        lines.append(
+            f"| {kind.value} | {cpu_ms:.1f} | {calls[kind]:,.0f} "
+            f"| {cpu_ms * 1e3 / calls[kind]:.2f} | {TARGETS[kind]:.0f} | {target_ms:.1f} "
+            f"| {physics_ms:.1f} | {left_us:.3f} |"
+        )
+    return "\n".join(lines)
+
+
 ECHO = """
 import autopilot.mavlink  # MAVLink 2, as the vehicle
 from pymavlink import mavutil
@@ -294,6 +341,11 @@ def main() -> None:
     ]
     print("\n".join(round_trips))
     parts = {kind: breakdown(kind, args.seconds) for kind in VehicleKind} if args.breakdown else {}
+    budget = ""
+    if parts:
+        calls = {kind: calls_per_sim_second(kind, args.seconds) for kind in VehicleKind}
+        budget = budget_table(speeds, calls)
+        print(budget)
     if args.write_docs:
         body = [
             f"The whole stack at `--speedup max`, {args.seconds:g} s of sim time per run, "
@@ -304,6 +356,11 @@ def main() -> None:
         if parts:
             body += ["Where a sim second goes (one more run per vehicle, parts timed):"]
             body += [breakdown_table(parts)]
+            body += [
+                "What the targets leave (calls counted by cProfile in one more run per "
+                "vehicle; the physics alone from the runs above):",
+                budget,
+            ]
         page.write_section("sitl_speed", "SITL speed", "\n\n".join(body), args, header)
 
 
