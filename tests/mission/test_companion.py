@@ -188,14 +188,18 @@ def test_obstacle_information_lost_in_flight_stops_it(tmp_path: Path) -> None:
         ground = VehicleLink(f"udpin:127.0.0.1:{sitl.gcs_port}")
         link = VehicleLink(sitl.offboard_url)
         said: list[str] = []
+        # The ground station's command runs in a timer thread; it must be done (or never
+        # started) before the link it uses is closed.
+        blinding: list[threading.Timer] = []
 
         def blind_after_offboard(text: str) -> None:
             said.append(text)
             if text == "in OFFBOARD":
-                threading.Timer(1.0, lambda: ground.command(
+                blinding.append(threading.Timer(1.0, lambda: ground.command(
                     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                     (float(mavlink.MAVLINK_MSG_ID_OBSTACLE_DISTANCE), -1.0),
-                )).start()  # fmt: skip
+                )))  # fmt: skip
+                blinding[-1].start()
 
         try:
             ground.wait_heartbeat(30.0)
@@ -204,6 +208,9 @@ def test_obstacle_information_lost_in_flight_stops_it(tmp_path: Path) -> None:
             ).fly([np.array([1.0, -1.8, 0.0])])
             ground.wait(lambda: ground.mode is FlightMode.HOLD, 10.0, "HOLD")
         finally:
+            for timer in blinding:
+                timer.cancel()
+                timer.join()
             link.close()
             ground.close()
     assert report.exit_code == EXIT_FAILSAFE, said
