@@ -88,6 +88,14 @@ class Actor(nn.Module):
         weights."""
         keys = [k for k in state if k.startswith("net.") and k.endswith(".weight")]
         weights = [state[k] for k in sorted(keys, key=lambda k: int(k.split(".")[1]))]
+        # Checked before the modules are built: torch would build a layer of zero width.
+        if not weights or any(w.dim() != 2 or 0 in w.shape for w in weights):
+            raise ValueError("the actor's layers must be weight matrices with no empty side")
+        action_dim = weights[-1].shape[0]
+        for name in ("action_low", "action_high"):
+            bound = state[name]
+            if not isinstance(bound, Tensor) or bound.shape != (action_dim,):
+                raise ValueError(f"{name} must hold {action_dim} values, one per action")
         sizes = [w.shape[0] for w in weights[:-1]]
         factor = state.get("output_range_factor")
         output_range = 1.0 if factor is None else float(factor)

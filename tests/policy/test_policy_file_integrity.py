@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import tempfile
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -70,6 +71,31 @@ def test_a_changed_tensor_or_record_breaks_the_digest(tmp_path: Path) -> None:
         torch.save(data, tmp_path / "changed.pt")
         with pytest.raises(PolicyFileError, match="SHA-256"):
             load_policy(tmp_path / "changed.pt")
+
+
+@pytest.mark.parametrize(
+    ("entry", "value"),
+    [
+        ("action_low", []),
+        ("action_high", torch.zeros(0)),
+        ("action_low", torch.zeros(3)),  # the terrestrial task has 2 actions
+        ("net.2.weight", torch.zeros(0, 3)),
+        ("net.4.weight", torch.zeros(2)),
+    ],
+)
+def test_an_actor_of_impossible_shape_is_refused_before_it_is_built(
+    tmp_path: Path, entry: str, value: Any
+) -> None:
+    """Digest intact, shapes impossible: refused as corrupt, without torch building (and
+    warning about) a layer of zero width first."""
+    data = torch.load(bundled_policy("terrestrial"), weights_only=True)
+    data["actor"][entry] = value
+    data[DIGEST_KEY] = policy_digest(data)
+    torch.save(data, tmp_path / "shaped.pt")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(PolicyFileError, match="corrupt policy"):
+            load_policy(tmp_path / "shaped.pt")
 
 
 def test_a_file_from_before_digests_loads_unverified_and_its_zip_crcs_are_checked(
