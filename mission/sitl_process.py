@@ -1,5 +1,6 @@
 """A `navstack sitl` process started for a job (a test mission, the demo) and stopped
-after it, on loopback ports of its own."""
+after it, on loopback ports of its own; on Linux it ends with the job even when the job is
+killed (:mod:`navstack.lifetime`)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+
+from navstack.lifetime import child_environment
 
 START_TIMEOUT_S = 30.0
 
@@ -117,7 +120,9 @@ def running_sitl(
             *extra,
         ]  # fmt: skip
         with log.open("w") as sink:
-            process = subprocess.Popen(command, stdout=sink, stderr=subprocess.STDOUT, text=True)
+            process = subprocess.Popen(
+                command, stdout=sink, stderr=subprocess.STDOUT, text=True, env=child_environment()
+            )
         if _listening(process, log):
             break
         if instance is not None:

@@ -32,6 +32,7 @@ from autopilot.params import ParamError
 from mission.bundled import bundled_policies, bundled_policy
 from mission.offboard import MAX_UNKNOWN_FOV
 from navstack import checks
+from navstack.lifetime import honour_parent_request
 from policy.envs import EVAL_FIDELITIES, FIDELITIES, PROCEDURES
 from policy.precision import HIDDEN_MATMULS
 from policy.study import BACKENDS, BUDGET_EPISODES, BUDGETS, WORLDS_MODES, StudyConfig
@@ -649,6 +650,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command ``argv`` (``None``: this process's arguments); its exit status."""
+    honour_parent_request()
     arguments = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(arguments)
     # What training and the study record, shell-quoted so that it runs again as it stands.

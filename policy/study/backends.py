@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import ipaddress
 import os
-import sys
 from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
+from navstack.lifetime import end_with_parent
 from policy.study.plan import RunSpec
 
 Backend = Literal["local", "ray"]
@@ -65,22 +65,6 @@ def _report(
         on_done(spec, None if exc is not None else result[k], exc)
 
 
-def _end_with_parent(parent_pid: int) -> None:
-    """Worker initialiser: on Linux, the kernel ends this worker when the study process
-    dies. A SIGTERM (a batch scheduler's, ``kill``) or SIGKILL of ``navstack reproduce``
-    runs none of its clean-up, and its workers would go on training, unseen, for hours;
-    what they leave behind resumes from the last checkpoint next time."""
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-    import signal
-
-    pr_set_pdeathsig = 1  # <linux/prctl.h>
-    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
-    if os.getppid() != parent_pid:  # the parent died before prctl took effect
-        os._exit(1)
-
-
 def run_local(work: Work, specs: Sequence[RunSpec], jobs: int | None, on_done: OnDone) -> None:
     """``work`` on each group of ``specs`` in a pool of ``jobs`` worker processes at most
     (``None``: one per core), longest group first."""
@@ -93,7 +77,7 @@ def run_local(work: Work, specs: Sequence[RunSpec], jobs: int | None, on_done: O
     with ProcessPoolExecutor(
         max_workers=min(cores, len(groups)),
         mp_context=context,
-        initializer=_end_with_parent,
+        initializer=end_with_parent,  # a killed study takes its workers with it
         initargs=(os.getpid(),),
     ) as pool:
         futures: dict[Future[list[dict[str, Any]]], list[RunSpec]] = {

@@ -3,13 +3,18 @@ SITL started on ports another holds refuses to run instead of sharing them."""
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
+import textwrap
+import time
 from pathlib import Path
 
 import pytest
 
 from mission.sitl_process import free_instance, running_sitl
+from tests.processes import alive
 
 
 def test_two_jobs_get_two_instances(tmp_path: Path) -> None:
@@ -41,3 +46,32 @@ def test_a_sitl_on_taken_ports_exits_with_the_reason(tmp_path: Path) -> None:
             running_sitl(tmp_path / "again", "rover", None, instance=held.instance),
         ):
             pass
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_sitl_ends_with_the_job_that_started_it_when_the_job_is_killed(tmp_path: Path) -> None:
+    """SIGKILL of the job (no clean-up runs) still ends its SITL, which would otherwise go on
+    holding its ports and a core."""
+    job = textwrap.dedent(f"""
+        import os, signal
+        from pathlib import Path
+        from mission.sitl_process import running_sitl
+        with running_sitl(Path({str(tmp_path)!r}), "rover", None) as sitl:
+            print(sitl.process.pid, flush=True)
+            os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    repository = Path(__file__).resolve().parents[2]
+    killed = subprocess.Popen(
+        [sys.executable, "-c", job], cwd=repository, stdout=subprocess.PIPE, text=True
+    )
+    assert killed.stdout is not None
+    sitl = int(killed.stdout.readline())
+    try:
+        killed.wait(30)
+        deadline = time.monotonic() + 15
+        while alive(sitl) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not alive(sitl)
+    finally:
+        if alive(sitl):
+            os.kill(sitl, signal.SIGKILL)

@@ -35,6 +35,7 @@ from policy.study import (
 )
 from policy.tasks import Protocol, Robot
 from policy.train import train
+from tests.processes import alive, children
 
 ROBOTS: tuple[Robot, ...] = ("aerial", "terrestrial")
 ETAS = (2, 8)
@@ -272,20 +273,6 @@ def test_interrupted_runs_resume_or_restart(tmp_path: Path) -> None:
     assert run_group([broken])[0] == summary  # finished: returned as it is
 
 
-def _children(pid: int) -> set[int]:
-    found: set[int] = set()
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        found.update(int(c) for c in (task / "children").read_text().split())
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_killing_the_study_ends_its_workers(tmp_path: Path) -> None:
     """SIGKILL of the study process (no clean-up runs) still ends the training workers."""
@@ -298,14 +285,14 @@ def test_killing_the_study_ends_its_workers(tmp_path: Path) -> None:
         while not (out / "runs" / "terrestrial-eta2-seed0" / "episodes.csv").exists():
             assert study.poll() is None and time.monotonic() < deadline
             time.sleep(0.2)
-        workers = _children(study.pid)
+        workers = children(study.pid)
         assert workers
         study.kill()
         study.wait(10)
         deadline = time.monotonic() + 15
-        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        while any(alive(w) for w in workers) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert not [w for w in workers if _alive(w)]
+        assert not [w for w in workers if alive(w)]
     finally:
         if study.poll() is None:
             study.kill()
