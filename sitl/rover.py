@@ -122,14 +122,18 @@ class Rover:
     def step(self) -> None:
         """Advance the physics by one step and the clock with it."""
         dt = self._dt
-        speed_before = self.speed_mps
-        lag, bound = self._lag, self._accel_bound
+        p = self.params
+        # speed_mps and yaw_rate_rad_s written out (the same arithmetic): three property
+        # calls per 500 Hz step cost more than it.
+        radius = p.wheel_radius_m
         left, right = self._left_speed, self._right_speed
+        speed_before = radius * (left + right) / 2
+        lag, bound = self._lag, self._accel_bound
         change_left = lag * (self._command[0] - left)
         change_right = lag * (self._command[1] - right)
-        self._left_speed = left + min(max(change_left, -bound), bound)
-        self._right_speed = right + min(max(change_right, -bound), bound)
-        v, w = self.speed_mps, self.yaw_rate_rad_s
+        left = self._left_speed = left + min(max(change_left, -bound), bound)
+        right = self._right_speed = right + min(max(change_right, -bound), bound)
+        v, w = radius * (left + right) / 2, radius * (left - right) / p.track_m
         # Exact unicycle motion along the arc for constant v and w over the step.
         if abs(w) > 1e-9:
             yaw_next = self._yaw + w * dt
@@ -158,7 +162,9 @@ class Rover:
 
     def sample(self) -> TruthSample:
         """Ground truth now in plain floats: what the vehicle's 500 Hz loop reads."""
-        v, w, yaw = self.speed_mps, self.yaw_rate_rad_s, self._yaw
+        p, left, right, yaw = self.params, self._left_speed, self._right_speed, self._yaw
+        v = p.wheel_radius_m * (left + right) / 2  # speed_mps and yaw_rate_rad_s, as step
+        w = p.wheel_radius_m * (left - right) / p.track_m
         return TruthSample(
             self.clock.now_us,
             (self._x, self._y, 0.0),
