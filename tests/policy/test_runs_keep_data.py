@@ -124,7 +124,16 @@ def interrupt_after(out: Path, episodes: int, extra: list[str]) -> tuple[int, st
     CSV; its exit status and stderr."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     argv = [sys.executable, "-m", "navstack", *TRAIN, *extra, "--out", str(out)]
-    process = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=env)
+    # SIGINT at its default in the child, as a terminal's Ctrl-C finds it, however the suite
+    # was started: a shell's background job inherits SIGINT ignored, and navstack train
+    # leaves an ignored SIGINT ignored.
+    process = subprocess.Popen(
+        argv,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     csv_path = out / "episodes.csv"
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and process.poll() is None:
