@@ -44,6 +44,7 @@ from sitl.sensors import (
     MagParams,
 )
 from sitl.trajectory import TruthTrack, copter_flight
+from tests.parallel import map_on_cores
 
 GEO = GeoReference()
 G = 9.80665
@@ -234,17 +235,23 @@ def test_noise_free_imu_dead_reckons_the_truth() -> None:
 # --- consistency and accuracy -----------------------------------------------------------
 
 
+def converged_errors(seed: int) -> tuple[np.ndarray, list[float]]:
+    """One seeded 60 s flight: the (position, velocity) NEES and the horizontal error at
+    every GPS arrival from 20 s."""
+    _, instants = fly(seed)
+    converged = between(instants, CONVERGED_US / 1e6, 61.0)
+    return np.array([i.nees() for i in converged]), [i.horizontal_error for i in converged]
+
+
 @pytest.fixture(scope="module")
 def monte_carlo() -> dict[str, np.ndarray]:
-    """50 seeded 60 s flights; NEES and horizontal error at every GPS arrival from 20 s."""
+    """50 seeded 60 s flights (on every core); NEES and horizontal error at every GPS
+    arrival from 20 s."""
     nees_pos, nees_vel, horizontal = [], [], []
-    for seed in range(50):
-        _, instants = fly(seed)
-        converged = between(instants, CONVERGED_US / 1e6, 61.0)
-        nees = np.array([i.nees() for i in converged])
+    for nees, errors in map_on_cores(converged_errors, range(50)):
         nees_pos.append(nees[:, 0])
         nees_vel.append(nees[:, 1])
-        horizontal.append([i.horizontal_error for i in converged])
+        horizontal.append(errors)
     return {
         "pos": np.array(nees_pos),
         "vel": np.array(nees_vel),

@@ -33,6 +33,7 @@ from sitl.sensors import (
 )
 from sitl.trajectory import DriveProfile, TruthTrack, rover_drive
 from tests.autopilot.estimation.test_copter_ekf import IMU, count_predictions, imu_noise_params
+from tests.parallel import map_on_cores
 
 GEO = GeoReference()
 EVAL_US = 200_000
@@ -272,6 +273,11 @@ def test_rover_gps_glitch_is_rejected() -> None:
     assert not any(i.status.flags & EstimatorFlags.GPS_GLITCH for i in after)
 
 
+def converged_nees(seed: int) -> list[tuple[float, float]]:
+    """One seeded drive: the (position, velocity) NEES at every GPS arrival from 20 s."""
+    return [i.nees() for i in between(drive(seed)[1], 20.0, 61.0)]
+
+
 @pytest.mark.slow
 def test_rover_nees_over_20_runs() -> None:
     """At every GPS arrival from 20 s to 60 s, the north/east position and velocity NEES
@@ -279,9 +285,7 @@ def test_rover_nees_over_20_runs() -> None:
     2 degrees of freedom, and at least 85 % of instants do (rover errors are slow, so fewer
     runs leave the instants more correlated than the copter's)."""
     runs = 20
-    nees = np.array(
-        [[i.nees() for i in between(drive(seed)[1], 20.0, 61.0)] for seed in range(runs)]
-    )
+    nees = np.array(map_on_cores(converged_nees, range(runs)))
     low, high = chi2.ppf([0.025, 0.975], 2 * runs) / runs
     for block, name in enumerate(("position", "velocity")):
         run_mean = nees[:, :, block].mean(axis=0)
