@@ -198,12 +198,12 @@ def calls_per_sim_second(kind: VehicleKind, sim_seconds: float) -> float:
 def budget_table(
     speeds: dict[VehicleKind, list[tuple[float, float, float]]], calls: dict[VehicleKind, float]
 ) -> str:
-    """Markdown: per vehicle, what a sim second costs now, in CPU time (the median of the
-    runs) and in calls, and what its target leaves for those calls beside the physics."""
+    """Markdown: per vehicle, what a sim second costs, in CPU time (the median of the runs)
+    and in calls, and what its target leaves for those calls beside the physics."""
     lines = [
-        "| vehicle | now [ms CPU per sim second] | calls per sim second | now [µs per call] "
+        "| vehicle | CPU per sim second [ms] | calls per sim second | per call [µs] "
         "| target [x] | target [ms per sim second] | of it the physics alone [ms] "
-        "| left per call at today's calls [µs] |",
+        "| left per call at these calls [µs] |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for kind, runs in speeds.items():

@@ -280,6 +280,7 @@ class SitlServer:
         # The links a tick asks select() about; TCP links read their clients themselves.
         self._udp_links = [link for link in self.links if isinstance(link, UdpLink)]
         self._tcp_links = [link for link in self.links if isinstance(link, TcpLink)]
+        self._codecs = [link.mav for link in self.links]  # what a broadcast sends on
         self.signing: list[LinkSigning] = []
         if signing_key is not None:
             for link_id, link in enumerate(self.links):
@@ -349,9 +350,8 @@ class SitlServer:
             self._broadcast(outgoing)
 
     def _broadcast(self, messages: Iterable[Message]) -> None:
-        codecs = [link.mav for link in self.links]
         for message in messages:
-            send_on_all(message, codecs)
+            send_on_all(message, self._codecs)
 
     # ------------------------------------------------------------------ the loop
 
