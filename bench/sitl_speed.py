@@ -9,7 +9,10 @@ Python could reach here). ``--breakdown`` then runs each vehicle once more with 
 timed (:data:`PARTS`) and prints what each costs per second of sim time, and once more
 under cProfile to count the Python calls a sim second takes: a figure the machine's load
 does not move, from which follows what the targets (:data:`TARGETS`) leave per call beside
-the physics alone.
+the physics alone. From that profile it also counts the calls no Python of the stack's can
+make cheaper (:data:`FIXED_CALLS`), times each alone, and prints the floor they make with
+the physics, what each target leaves above it, and how much faster the rest would have to
+run.
 
 The real-time factors are the medians of ``--runs`` runs (each alternating the stack and
 the physics, after a short run that is not counted); beside them stands the stack's CPU
@@ -25,14 +28,18 @@ from __future__ import annotations
 import argparse
 import contextlib
 import cProfile
+import itertools
 import pstats
+import select
 import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+import timeit
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import autopilot.mavlink  # noqa: F401  (first: it selects MAVLink 2 before pymavlink loads)
@@ -40,6 +47,7 @@ import autopilot.mavlink  # noqa: F401  (first: it selects MAVLink 2 before pyma
 # isort: split
 import numpy as np
 import page
+from filterpy.kalman import ExtendedKalmanFilter
 from pymavlink import mavutil
 
 from autopilot.estimation.core import DelayedHorizonFilter
@@ -76,8 +84,26 @@ def physics_rtf(kind: VehicleKind, sim_seconds: float) -> float:
     return sim_seconds / (time.perf_counter() - start)
 
 
+@dataclass
+class Served:
+    """A served vehicle and the two peer sockets its links send to."""
+
+    server: SitlServer
+    peers: list[socket.socket]
+
+    def frames(self) -> list[bytes]:
+        """The datagrams the peers' sockets hold (the first the kernel kept of those sent)."""
+        frames = []
+        for peer in self.peers:
+            peer.setblocking(False)
+            with contextlib.suppress(BlockingIOError):
+                while True:
+                    frames.append(peer.recv(65536))
+        return frames
+
+
 @contextlib.contextmanager
-def served_vehicle(kind: VehicleKind) -> Iterator[SitlServer]:
+def served_vehicle(kind: VehicleKind) -> Iterator[Served]:
     """The vehicle armed and holding (the copter taking off to 2 m), served at max speed on
     the two links of `navstack sitl` (ground station and offboard API), each to a peer
     socket that listens and never reads (the kernel drops what overflows it, as UDP does
@@ -96,7 +122,7 @@ def served_vehicle(kind: VehicleKind) -> Iterator[SitlServer]:
         vehicle.firmware.commander.arm()
         if kind is VehicleKind.COPTER:
             vehicle.firmware.commander.takeoff(2.0)
-        yield server
+        yield Served(server, peers)
     finally:
         server.close()
         for peer in peers:
@@ -105,9 +131,9 @@ def served_vehicle(kind: VehicleKind) -> Iterator[SitlServer]:
 
 def stack_rtf(kind: VehicleKind, sim_seconds: float) -> tuple[float, float]:
     """The full stack's real-time factor, and its CPU time per sim second [ms]."""
-    with served_vehicle(kind) as server:
+    with served_vehicle(kind) as served:
         start, cpu_start = time.perf_counter(), time.process_time()
-        server.run(sim_seconds)
+        served.server.run(sim_seconds)
         cpu = time.process_time() - cpu_start
         return sim_seconds / (time.perf_counter() - start), cpu / sim_seconds * 1e3
 
@@ -161,9 +187,9 @@ def breakdown(kind: VehicleKind, sim_seconds: float) -> tuple[float, dict[str, f
         **PARTS,
         "vehicle step": [(SimulatedVehicle, "step")],
     }
-    with served_vehicle(kind) as server, timing(parts) as totals:
+    with served_vehicle(kind) as served, timing(parts) as totals:
         start = time.perf_counter()
-        server.run(sim_seconds)
+        served.server.run(sim_seconds)
         wall = time.perf_counter() - start
     step = totals.pop("vehicle step")
     nested = sum(t for label, t in totals.items() if label != "MAVLink service tick")
@@ -182,21 +208,104 @@ TARGETS = {VehicleKind.COPTER: 100.0, VehicleKind.ROVER: 200.0}
 at about 100x)."""
 
 
-def calls_per_sim_second(kind: VehicleKind, sim_seconds: float) -> float:
-    """Python function calls (and calls of C functions from Python) per sim second of the
-    whole stack, counted by cProfile: a count that, unlike a time, does not depend on the
-    machine's load."""
-    with served_vehicle(kind) as server:
+FIXED_CALLS = {
+    "datagrams sent": ("~", 0, "<method 'sendto' of '_socket.socket' objects>"),
+    "link polls": ("~", 0, "<built-in method select.select>"),
+    "filterpy predictions": ("EKF.py", "predict"),
+}
+"""What the stack calls that its Python cannot make cheaper: the kernel's UDP send of each
+telemetry frame (one datagram a frame, as PX4 sends), the server's poll of its links, and
+filterpy's EKF prediction (the issue keeps filterpy as the filter); cProfile's keys, or a
+file's name and a function's for a Python function."""
+
+
+@dataclass
+class CallCounts:
+    """One profiled run of the whole stack, per sim second."""
+
+    total: float
+    """Python calls (and calls of C functions from Python), counted by cProfile: a count
+    that, unlike a time, does not depend on the machine's load."""
+    fixed: dict[str, float]
+    """The calls of :data:`FIXED_CALLS`."""
+    frames: list[bytes]
+    """Datagrams the links sent (those the peers' sockets kept)."""
+    filter_state: tuple[Any, Any, Any]
+    """The estimator's F, P and Q at the end of the run, for its predictions timed alone."""
+
+
+def profiled_calls(kind: VehicleKind, sim_seconds: float) -> CallCounts:
+    """Count the calls of ``sim_seconds`` of the whole stack under cProfile."""
+    with served_vehicle(kind) as served:
+        served.frames()  # drop what the start sent: keep the frames of the profiled run
         profile = cProfile.Profile()
         profile.enable()
-        server.run(sim_seconds)
+        served.server.run(sim_seconds)
         profile.disable()
+        kf = served.server.vehicle.firmware.ekf._kf
+        filter_state = (kf.F.copy(), kf.P.copy(), kf.Q.copy())
+        frames = served.frames()
     stats = pstats.Stats(profile)
-    return float(stats.total_calls) / sim_seconds  # type: ignore[attr-defined]
+    counts = {key: entry[1] for key, entry in stats.stats.items()}  # type: ignore[attr-defined]
+
+    def count(key: tuple[Any, ...]) -> int:
+        if len(key) == 3:
+            return counts.get(key, 0)
+        filename, function = key
+        return sum(n for (path, _, name), n in counts.items()
+                   if path.endswith(filename) and name == function)  # fmt: skip
+
+    fixed = {label: count(key) / sim_seconds for label, key in FIXED_CALLS.items()}
+    total = float(stats.total_calls) / sim_seconds  # type: ignore[attr-defined]
+    return CallCounts(total, fixed, frames, filter_state)
+
+
+class _PredictionOnly(ExtendedKalmanFilter):
+    """filterpy's EKF with no motion model of its own: its ``predict`` is its covariance
+    step and copies, the part of a prediction that is filterpy's."""
+
+    def predict_x(self, u: Any = 0) -> None:
+        pass
+
+
+def per_call_us(call: Callable[[], object], calls: int = 20_000) -> float:
+    """The fastest of five runs of ``calls`` calls, per call [µs]."""
+    best = min(timeit.repeat(call, number=calls, repeat=5))
+    return best / calls * 1e6
+
+
+def fixed_costs(counts: CallCounts) -> dict[str, tuple[float, float]]:
+    """Each of :data:`FIXED_CALLS` timed alone, here and now: (calls per sim second, µs a
+    call), with the run's own frames (sent to a peer that never reads, as in the run) and
+    the run's own filter matrices."""
+    sender, peer = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    try:
+        peer.bind(("127.0.0.1", 0))
+        address = peer.getsockname()
+        frames = itertools.cycle(counts.frames or [bytes(40)])
+        polled = [sender, peer]
+        F, P, Q = counts.filter_state
+        kf = _PredictionOnly(dim_x=len(P), dim_z=1)
+        kf.F, kf.P, kf.Q = F, P, Q
+
+        def predict() -> None:
+            kf.P = P  # each call from the same covariance, as the stack's are near it
+            kf.predict()
+
+        per_call = {
+            "datagrams sent": per_call_us(lambda: sender.sendto(next(frames), address)),
+            "link polls": per_call_us(lambda: select.select(polled, [], [], 0.0)),
+            "filterpy predictions": per_call_us(predict, calls=2_000),
+        }
+    finally:
+        sender.close()
+        peer.close()
+    return {label: (counts.fixed[label], per_call[label]) for label in FIXED_CALLS}
 
 
 def budget_table(
-    speeds: dict[VehicleKind, list[tuple[float, float, float]]], calls: dict[VehicleKind, float]
+    speeds: dict[VehicleKind, list[tuple[float, float, float]]],
+    calls: dict[VehicleKind, CallCounts],
 ) -> str:
     """Markdown: per vehicle, what a sim second costs, in CPU time (the median of the runs)
     and in calls, and what its target leaves for those calls beside the physics."""
@@ -210,11 +319,44 @@ def budget_table(
         cpu_ms = statistics.median(run[1] for run in runs)
         physics_ms = 1e3 / statistics.median(run[2] for run in runs)
         target_ms = 1e3 / TARGETS[kind]
-        left_us = (target_ms - physics_ms) * 1e3 / calls[kind]
+        total = calls[kind].total
+        left_us = (target_ms - physics_ms) * 1e3 / total
         lines.append(
-            f"| {kind.value} | {cpu_ms:.1f} | {calls[kind]:,.0f} "
-            f"| {cpu_ms * 1e3 / calls[kind]:.2f} | {TARGETS[kind]:.0f} | {target_ms:.1f} "
+            f"| {kind.value} | {cpu_ms:.1f} | {total:,.0f} "
+            f"| {cpu_ms * 1e3 / total:.2f} | {TARGETS[kind]:.0f} | {target_ms:.1f} "
             f"| {physics_ms:.1f} | {left_us:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def floor_table(
+    speeds: dict[VehicleKind, list[tuple[float, float, float]]],
+    costs: dict[VehicleKind, dict[str, tuple[float, float]]],
+) -> str:
+    """Markdown: per vehicle, the floor no Python of the stack's can lower (the physics
+    alone and :data:`FIXED_CALLS`, each call timed alone), what the target leaves above it,
+    and how much faster the rest of the stack would have to run."""
+    lines = [
+        "| vehicle | target [ms per sim second] | physics alone [ms] | "
+        + " | ".join(f"{label} [calls × µs]" for label in FIXED_CALLS)
+        + " | floor [ms] | left above it [ms] | the rest [ms] | the rest faster by |",
+        "|---|---|---|" + "---|" * len(FIXED_CALLS) + "---|---|---|---|",
+    ]
+    for kind, runs in speeds.items():
+        cpu_ms = statistics.median(run[1] for run in runs)
+        physics_ms = 1e3 / statistics.median(run[2] for run in runs)
+        target_ms = 1e3 / TARGETS[kind]
+        fixed_ms = {label: n * us * 1e-3 for label, (n, us) in costs[kind].items()}
+        floor_ms = physics_ms + sum(fixed_ms.values())
+        left_ms, rest_ms = target_ms - floor_ms, cpu_ms - floor_ms
+        cells = " | ".join(
+            f"{n:.0f} × {us:.2f} = {fixed_ms[label]:.2f} ms"
+            for label, (n, us) in costs[kind].items()
+        )
+        faster = f"{rest_ms / left_ms:.0f}x" if left_ms > 0 else "no time is left"
+        lines.append(
+            f"| {kind.value} | {target_ms:.1f} | {physics_ms:.1f} | {cells} | {floor_ms:.1f} "
+            f"| {left_ms:.1f} | {rest_ms:.1f} | {faster} |"
         )
     return "\n".join(lines)
 
@@ -343,9 +485,11 @@ def main() -> None:
     parts = {kind: breakdown(kind, args.seconds) for kind in VehicleKind} if args.breakdown else {}
     budget = ""
     if parts:
-        calls = {kind: calls_per_sim_second(kind, args.seconds) for kind in VehicleKind}
+        calls = {kind: profiled_calls(kind, args.seconds) for kind in VehicleKind}
+        costs = {kind: fixed_costs(calls[kind]) for kind in VehicleKind}
         budget = budget_table(speeds, calls)
-        print(budget)
+        floor = floor_table(speeds, costs)
+        print(budget, floor, sep="\n\n")
     if args.write_docs:
         body = [
             f"The whole stack at `--speedup max`, {args.seconds:g} s of sim time per run, "
@@ -360,6 +504,11 @@ def main() -> None:
                 "What the targets leave (calls counted by cProfile in one more run per "
                 "vehicle; the physics alone from the runs above):",
                 budget,
+                "The floor under each target: the physics alone, and the calls of the stack "
+                "that no Python of its own can make cheaper (the kernel's send of each UDP "
+                "datagram, the poll of the links, filterpy's prediction), counted in that "
+                "profiled run and each timed alone after it:",
+                floor,
             ]
         page.write_section("sitl_speed", "SITL speed", "\n\n".join(body), args, header)
 
