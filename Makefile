@@ -6,6 +6,9 @@ BIN := $(VENV)/bin
 # torch is pinned in the same pip call as everything else: a bare `torch`
 # requirement would otherwise pull a multi-GB CUDA build.
 TORCH := torch==2.13.0
+# pytest-xdist workers for `make test`, one per core of the 2-core machine the suite's
+# 15-minute bound is set for; `make test WORKERS=0` runs it in one process.
+WORKERS ?= 2
 
 .PHONY: demo test lint clean
 
@@ -22,7 +25,7 @@ demo: $(BIN)/navstack
 test: $(BIN)/navstack
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/pytest
+	$(BIN)/pytest -n $(WORKERS) --dist loadfile
 
 lint: $(BIN)/navstack
 	$(BIN)/ruff check .

@@ -2,13 +2,14 @@
 
 Each SITL gets its own PX4 instance number, so its UDP ports (18570+i, 14580+i locally;
 14550/14540+i remotely, overridden here to ports the test owns) never collide with another
-test's or with a SITL a developer has running on the default ports.
+test's or with a SITL a developer has running on the default ports. Under pytest-xdist each
+worker numbers its SITLs from its own share of the instances.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
+import os
 import select
 import struct
 import time
@@ -25,7 +26,16 @@ from pymavlink import mavutil
 from mission.sitl_process import SitlProcess as Sitl
 from mission.sitl_process import running_sitl as _running_sitl
 
-_instances = itertools.count(20)
+
+def _worker_instances() -> Iterator[int]:
+    """Instance numbers 20–199, shared out among pytest-xdist's workers (all of them for a
+    run in one process): no two workers' SITLs ever take the same ports."""
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw"))
+    share = 180 // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    return iter(range(20 + worker * share, 20 + (worker + 1) * share))
+
+
+_instances = _worker_instances()
 
 
 @contextmanager
@@ -38,8 +48,11 @@ def running_sitl(
 ) -> Iterator[Sitl]:
     """A `navstack sitl` subprocess for the duration of the ``with`` block, on an
     instance number of its own."""
+    instance = next(_instances, None)
+    if instance is None:
+        raise RuntimeError("this test process has used up its share of SITL instances")
     with _running_sitl(
-        tmp_path, vehicle, world, instance=next(_instances), speedup=speedup, extra=extra
+        tmp_path, vehicle, world, instance=instance, speedup=speedup, extra=extra
     ) as sitl:
         yield sitl
 
