@@ -269,9 +269,13 @@ class _PredictionOnly(ExtendedKalmanFilter):
 
 
 def per_call_us(call: Callable[[], object], calls: int = 20_000) -> float:
-    """The fastest of five runs of ``calls`` calls, per call [µs]."""
-    best = min(timeit.repeat(call, number=calls, repeat=5))
-    return best / calls * 1e6
+    """The fastest of five runs of ``calls`` calls, per call [µs], less what calling an
+    empty function costs (the timing's own wrapper)."""
+
+    def fastest(function: Callable[[], object]) -> float:
+        return min(timeit.repeat(function, number=calls, repeat=5)) / calls * 1e6
+
+    return fastest(call) - fastest(lambda: None)
 
 
 def fixed_costs(counts: CallCounts) -> dict[str, tuple[float, float]]:
