@@ -209,14 +209,14 @@ at about 100x)."""
 
 
 FIXED_CALLS = {
-    "datagrams sent": ("~", 0, "<method 'sendto' of '_socket.socket' objects>"),
-    "link polls": ("~", 0, "<built-in method select.select>"),
-    "filterpy predictions": ("EKF.py", "predict"),
+    "datagrams sent": ("~", "<method 'sendto' of '_socket.socket' objects>"),
+    "link polls": ("~", "<built-in method select.select>"),
+    "filterpy predictions": ("filterpy/kalman/EKF.py", "predict"),
 }
 """What the stack calls that its Python cannot make cheaper: the kernel's UDP send of each
 telemetry frame (one datagram a frame, as PX4 sends), the server's poll of its links, and
-filterpy's EKF prediction (the issue keeps filterpy as the filter); cProfile's keys, or a
-file's name and a function's for a Python function."""
+filterpy's EKF prediction (the issue keeps filterpy as the filter); each as the end of its
+file's path and its name in cProfile's statistics ("~" is the file of C functions)."""
 
 
 @dataclass
@@ -246,16 +246,12 @@ def profiled_calls(kind: VehicleKind, sim_seconds: float) -> CallCounts:
         filter_state = (kf.F.copy(), kf.P.copy(), kf.Q.copy())
         frames = served.frames()
     stats = pstats.Stats(profile)
-    counts = {key: entry[1] for key, entry in stats.stats.items()}  # type: ignore[attr-defined]
-
-    def count(key: tuple[Any, ...]) -> int:
-        if len(key) == 3:
-            return counts.get(key, 0)
-        filename, function = key
-        return sum(n for (path, _, name), n in counts.items()
-                   if path.endswith(filename) and name == function)  # fmt: skip
-
-    fixed = {label: count(key) / sim_seconds for label, key in FIXED_CALLS.items()}
+    entries = stats.stats.items()  # type: ignore[attr-defined]
+    fixed = {
+        label: sum(entry[1] for (path, _, name), entry in entries
+                   if path.endswith(file) and name == function) / sim_seconds
+        for label, (file, function) in FIXED_CALLS.items()
+    }  # fmt: skip
     total = float(stats.total_calls) / sim_seconds  # type: ignore[attr-defined]
     return CallCounts(total, fixed, frames, filter_state)
 
@@ -307,6 +303,16 @@ def fixed_costs(counts: CallCounts) -> dict[str, tuple[float, float]]:
     return {label: (counts.fixed[label], per_call[label]) for label in FIXED_CALLS}
 
 
+def sim_second_costs(
+    kind: VehicleKind, runs: list[tuple[float, float, float]]
+) -> tuple[float, float, float]:
+    """What a sim second costs [ms of one core]: the whole stack (the median of the runs'
+    CPU times), the physics alone (of their real-time factors), and what the target allows."""
+    cpu_ms = statistics.median(run[1] for run in runs)
+    physics_ms = 1e3 / statistics.median(run[2] for run in runs)
+    return cpu_ms, physics_ms, 1e3 / TARGETS[kind]
+
+
 def budget_table(
     speeds: dict[VehicleKind, list[tuple[float, float, float]]],
     calls: dict[VehicleKind, CallCounts],
@@ -320,9 +326,7 @@ def budget_table(
         "|---|---|---|---|---|---|---|---|",
     ]
     for kind, runs in speeds.items():
-        cpu_ms = statistics.median(run[1] for run in runs)
-        physics_ms = 1e3 / statistics.median(run[2] for run in runs)
-        target_ms = 1e3 / TARGETS[kind]
+        cpu_ms, physics_ms, target_ms = sim_second_costs(kind, runs)
         total = calls[kind].total
         left_us = (target_ms - physics_ms) * 1e3 / total
         lines.append(
@@ -347,9 +351,7 @@ def floor_table(
         "|---|---|---|" + "---|" * len(FIXED_CALLS) + "---|---|---|---|",
     ]
     for kind, runs in speeds.items():
-        cpu_ms = statistics.median(run[1] for run in runs)
-        physics_ms = 1e3 / statistics.median(run[2] for run in runs)
-        target_ms = 1e3 / TARGETS[kind]
+        cpu_ms, physics_ms, target_ms = sim_second_costs(kind, runs)
         fixed_ms = {label: n * us * 1e-3 for label, (n, us) in costs[kind].items()}
         floor_ms = physics_ms + sum(fixed_ms.values())
         left_ms, rest_ms = target_ms - floor_ms, cpu_ms - floor_ms
