@@ -1,9 +1,10 @@
 """A statistical test's independent runs on every core.
 
-The suite runs in one process, on one of the machine's cores. The runs of a Monte Carlo
-test (each seeded, so what it gives does not depend on where it runs) need not wait for
-each other: :func:`map_on_cores` runs them in worker processes, one per core, and returns
-their results in the order of their inputs.
+A test runs in one process, on one of the machine's cores (in one of pytest-xdist's
+workers under `make test`). The runs of a Monte Carlo test (each seeded, so what it gives
+does not depend on where it runs) need not wait for each other: :func:`map_on_cores` runs
+them in worker processes, one per core, and returns their results in the order of their
+inputs.
 """
 
 from __future__ import annotations
